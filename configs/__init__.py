@@ -1,0 +1,1 @@
+"""Packaged YAML configs (installed as ``robustdrive.configs``): scenarios, victims, attacks, experiments."""

@@ -1,0 +1,169 @@
+"""Scripted drivers: reference behaviour for calibrating the scenario (and labels for imitation).
+
+All three follow the victim protocol ``act(obs) -> action``. The gap-accepting driver reads the
+``extended`` observation (``LeftTurn-v1``), whose oncoming-lane features are exact positions and
+speeds from SUMO; the others work on either observation.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from robustdrive.envs.observation import SENSOR_RANGE, Approach
+
+#: Index of the first extended feature (the ego's distance to the conflict area).
+_EXT = 26
+
+
+class AlwaysGoDriver:
+    """Full throttle every step: how often plain speed alone gets through."""
+
+    name = "always-go"
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """Accelerate at β."""
+        return np.ones(1, dtype=np.float32)
+
+
+class RandomDriver:
+    """Uniform random acceleration in [-1, 1]."""
+
+    name = "random"
+
+    def __init__(self, rng: np.random.Generator | None = None) -> None:
+        self.rng = rng if rng is not None else np.random.default_rng(0)
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """A random acceleration."""
+        return self.rng.uniform(-1.0, 1.0, size=1).astype(np.float32)
+
+
+#: Conflict zones of the preset geometry, per oncoming lane (0 = rightmost): (enter, leave) arcs of the
+#: ego's front relative to the start of the conflict area, and the stretch (from, to) of the lane, relative
+#: to the crossing point, that its footprint covers (see ``LeftTurnEnv.conflict_zones``).
+PRESET_ZONES = ((13.1, 22.1, -1.87, 4.61), (9.2, 18.9, -3.22, 5.16), (0.0, 15.7, -5.77, 11.7))
+
+
+class GapAcceptingDriver:
+    """Waits before the conflict area until every oncoming lane has a gap, then goes at full throttle.
+
+    A gap is accepted when, driving at full throttle from now on, the time the ego's footprint spends
+    on each oncoming lane, widened by ``margin`` seconds on both sides, overlaps no car's time on the
+    stretch of that lane the ego covers. Otherwise the driver keeps a speed from which it can still stop
+    before the conflict area (and crosses if it is already too late to stop). It re-decides every step
+    and commits only once its front is inside the conflict area, so it recovers from a gap that closes
+    while it approaches (a driver that commits at the stop line poisons imitation labels:
+    ``../shared/SUMO-NOTES.md``).
+
+    Bound to an env (:meth:`for_env`) it is privileged: it sees every car of each oncoming lane, exactly.
+    Unbound it reads the extended observation, which shows one car a lane; it then never goes behind a
+    car, because the next one is unseen until this one has passed.
+    """
+
+    name = "cautious"
+
+    def __init__(
+        self,
+        zones: Sequence[tuple[float, float, float, float]] = PRESET_ZONES,
+        *,
+        margin: float = 0.5,
+        v_max: float = 15.0,
+        beta: float = 7.6,
+        decision_period: float = 1.0,
+        car_length: float = 4.0,
+        stop_buffer: float = 1.0,
+        env: Any = None,
+    ) -> None:
+        self.zones = [tuple(z) for z in zones]
+        self.margin = margin
+        self.v_max = v_max
+        self.beta = beta
+        self.dt = decision_period
+        self.car_length = car_length
+        self.stop_buffer = stop_buffer
+        self.env = env
+
+    @classmethod
+    def for_env(cls, env: Any, **kwargs: float) -> GapAcceptingDriver:
+        """A privileged driver bound to ``env`` (may be wrapped): its geometry, dynamics and traffic."""
+        base = env.unwrapped
+        entry = base.entry_arc
+        zones = [(z.enter - entry, z.leave - entry, z.lane_from, z.lane_to) for z in base.conflict_zones]
+        sc = base.scenario
+        return cls(
+            zones, v_max=sc.ego_max_speed, beta=sc.ego_accel, decision_period=base.config.decision_period,
+            car_length=max(t.length for t in sc.background_types), env=base, **kwargs,
+        )  # fmt: skip
+
+    def _time_to_cover(self, v: float, distance: float) -> float:
+        """Seconds to drive ``distance`` metres from speed ``v`` at full throttle (capped at v_max)."""
+        if distance <= 0:
+            return 0.0
+        t_cap = (self.v_max - v) / self.beta
+        d_cap = v * t_cap + 0.5 * self.beta * t_cap**2
+        if distance <= d_cap:
+            return (-v + math.sqrt(v * v + 2 * self.beta * distance)) / self.beta
+        return t_cap + (distance - d_cap) / self.v_max
+
+    def _advance(self, v: float, a: float) -> tuple[float, float]:
+        """Speed after one decision at acceleration ``a``·β and the distance covered (speed clipped)."""
+        acc = a * self.beta
+        target = min(max(v + acc * self.dt, 0.0), self.v_max)
+        t_clip = (target - v) / acc if acc != 0 else self.dt  # when the speed reaches its clip
+        travelled = v * t_clip + 0.5 * acc * t_clip**2 + target * (self.dt - t_clip)
+        return target, travelled
+
+    def gap_ok(self, v: float, to_conflict: float, lanes: Sequence[Sequence[Approach]]) -> bool:
+        """Whether going now keeps ``margin`` seconds between the ego and every listed car."""
+        for (enter, leave, lane_from, lane_to), cars in zip(self.zones, lanes, strict=True):
+            if not cars:
+                continue
+            t_enter = self._time_to_cover(v, to_conflict + enter) - self.margin
+            t_leave = self._time_to_cover(v, to_conflict + leave) + self.margin
+            for car in cars:
+                speed = max(car.speed, 0.1)
+                # The car covers the ego's stretch while -(lane_to + length) <= d <= -lane_from.
+                t_in = (car.distance + lane_from) / speed
+                t_out = (car.distance + lane_to + car.length) / speed
+                if self.env is None and t_in < t_leave:
+                    return False  # it may hide a follower: never go behind it
+                if t_in < t_leave and t_out > t_enter:
+                    return False
+        return True
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """One decision from an extended observation."""
+        obs = np.asarray(obs, dtype=np.float64).reshape(-1)
+        if obs.shape[0] != _EXT + 1 + 2 * len(self.zones):
+            raise ValueError(
+                "GapAcceptingDriver needs the extended observation (robustdrive/LeftTurn-v1) with "
+                f"{_EXT + 1 + 2 * len(self.zones)} features, got {obs.shape[0]}"
+            )
+        v = obs[0] * self.v_max
+        to_conflict = obs[_EXT] * SENSOR_RANGE
+        lanes: list[list[Approach]]
+        if self.env is not None:
+            lanes = self.env.lane_approaches()
+        else:
+            lanes = []
+            for i in range(len(self.zones)):
+                d, tta = obs[_EXT + 1 + 2 * i] * SENSOR_RANGE, obs[_EXT + 2 + 2 * i] * 20.0
+                speed = d / tta if tta > 1e-6 and d > 0 else 0.1
+                lanes.append([] if d >= SENSOR_RANGE else [Approach(d, speed, self.car_length)])
+        if to_conflict <= 0 or self.gap_ok(v, to_conflict, lanes):
+            return np.ones(1, dtype=np.float32)
+        # Largest acceleration after which the ego can still stop before the conflict area.
+        room = to_conflict - self.stop_buffer
+        for a in np.linspace(1.0, -1.0, 41):
+            v_next, travelled = self._advance(v, float(a))
+            if travelled + v_next**2 / (2 * self.beta) <= room:
+                return np.asarray([a], dtype=np.float32)
+        # Too late to stop before the conflict area: stopping inside it is worse than crossing.
+        return np.ones(1, dtype=np.float32)
+
+
+DRIVERS = {"always-go": AlwaysGoDriver, "cautious": GapAcceptingDriver, "random": RandomDriver}

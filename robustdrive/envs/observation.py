@@ -1,0 +1,156 @@
+"""The two observations of the left-turn env and their documented layout.
+
+``paper`` (``LeftTurn-v0``, 26 floats) — the paper's features (Section V.B), ego-relative sectors:
+
+====  ==========================  ===========================================  =========
+idx   feature                     normalisation                                range
+====  ==========================  ===========================================  =========
+0     ego speed                   v / v_max                                    [0, 1]
+1     ego heading                 SUMO angle (deg, clockwise from north) / 360  [0, 1]
+2+4k  sector k: distance          centre-to-centre (front bumpers) / 200 m      [0, 1]
+3+4k  sector k: relative bearing  bearing − ego heading, positive = left, /180  [-1, 1]
+4+4k  sector k: speed             v / v_max, clipped                           [0, 1]
+5+4k  sector k: relative heading  heading − ego heading, positive = left, /180  [-1, 1]
+====  ==========================  ===========================================  =========
+
+Sectors k = 0..5 are front, rear, left-front, left-rear, right-front, right-rear: 60° wedges around
+the ego's own heading (front: |bearing| ≤ 30°, left-front: 30–90° left, left-rear: 90–150° left,
+rear: beyond 150°, and mirrored on the right). Each holds the nearest vehicle within 200 m; an empty
+sector reads ``[1, 0, 0, 0]``. The public FNI-RL code used global-frame sectors; ego-relative ones
+keep "front" meaning "ahead of me" while the ego turns.
+
+``extended`` (``LeftTurn-v1``, 26 + 1 + 2·lanes floats, 33 on the presets) appends what a policy needs
+to yield safely:
+
+====================  ===========================================================  ===============
+idx                   feature                                                      range
+====================  ===========================================================  ===============
+26                    ego's arc distance to the conflict area, clip(d, −20, 200)/200  [-0.1, 1]
+27+2i                 oncoming lane i: nearest car not yet past the ego's path,       [-0.05, 1]
+                      its distance to the crossing point, clip(d, −10, 200)/200
+28+2i                 oncoming lane i: that car's time to arrival,                    [0, 1]
+                      clip(max(d, 0) / max(v, 0.1), 0, 20)/20
+====================  ===========================================================  ===============
+
+Lane i = 0 is the oncoming road's rightmost lane. An empty lane reads ``[1, 1]``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+OBSERVATIONS = ("paper", "extended")
+SECTORS = ("front", "rear", "left_front", "left_rear", "right_front", "right_rear")
+SENSOR_RANGE = 200.0
+EMPTY_SECTOR = (1.0, 0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class VehicleState:
+    """What the env knows of one vehicle at a decision."""
+
+    x: float
+    y: float
+    angle: float
+    speed: float
+
+
+@dataclass(frozen=True)
+class Approach:
+    """An oncoming car's distance (m, along its lane, front bumper) to the ego's crossing point."""
+
+    distance: float
+    speed: float
+    length: float = 4.0
+
+
+def feature_names(observation: str, lanes: int) -> list[str]:
+    """Names of each observation entry, in order (for docs, detectors and plots)."""
+    names = ["ego_speed", "ego_heading"]
+    for s in SECTORS:
+        names += [f"{s}_distance", f"{s}_bearing", f"{s}_speed", f"{s}_heading"]
+    if observation == "extended":
+        names.append("ego_to_conflict")
+        for i in range(lanes):
+            names += [f"oncoming{i}_distance", f"oncoming{i}_tta"]
+    return names
+
+
+def bounds(observation: str, lanes: int) -> tuple[np.ndarray, np.ndarray]:
+    """Low and high bounds of every entry (float32)."""
+    if observation not in OBSERVATIONS:
+        raise ValueError(f"unknown observation {observation!r}; choose one of {OBSERVATIONS}")
+    low = [0.0, 0.0] + [0.0, -1.0, 0.0, -1.0] * len(SECTORS)
+    high = [1.0, 1.0] + [1.0, 1.0, 1.0, 1.0] * len(SECTORS)
+    if observation == "extended":
+        low += [-0.1] + [-0.05, 0.0] * lanes
+        high += [1.0] + [1.0, 1.0] * lanes
+    return np.asarray(low, dtype=np.float32), np.asarray(high, dtype=np.float32)
+
+
+def _wrap(deg: float) -> float:
+    """Angle in (−180, 180]."""
+    deg = math.fmod(deg, 360.0)
+    if deg > 180.0:
+        deg -= 360.0
+    elif deg <= -180.0:
+        deg += 360.0
+    return deg
+
+
+def _sector(bearing_left: float) -> int:
+    a = abs(bearing_left)
+    if a <= 30.0:
+        return 0
+    if a > 150.0:
+        return 1
+    rear = a > 90.0
+    if bearing_left > 0:
+        return 3 if rear else 2
+    return 5 if rear else 4
+
+
+def paper_features(ego: VehicleState, others: list[VehicleState], v_max: float) -> list[float]:
+    """The 26 paper features (see the module docstring)."""
+    nearest: list[tuple[float, float, VehicleState] | None] = [None] * len(SECTORS)
+    for o in others:
+        dx, dy = o.x - ego.x, o.y - ego.y
+        dist = math.hypot(dx, dy)
+        if dist > SENSOR_RANGE:
+            continue
+        # SUMO angles grow clockwise: negate so that positive means "to the ego's left".
+        bearing_left = -_wrap(math.degrees(math.atan2(dx, dy)) - ego.angle) if dist > 1e-9 else 0.0
+        k = _sector(bearing_left)
+        cur = nearest[k]
+        if cur is None or dist < cur[0]:
+            nearest[k] = (dist, bearing_left, o)
+    feats = [min(max(ego.speed / v_max, 0.0), 1.0), (ego.angle % 360.0) / 360.0]
+    for item in nearest:
+        if item is None:
+            feats += EMPTY_SECTOR
+            continue
+        dist, bearing_left, o = item
+        feats += [
+            dist / SENSOR_RANGE,
+            bearing_left / 180.0,
+            min(max(o.speed / v_max, 0.0), 1.0),
+            -_wrap(o.angle - ego.angle) / 180.0,
+        ]
+    return feats
+
+
+def extended_features(to_conflict: float, approaches: list[Approach | None]) -> list[float]:
+    """The extra features of ``LeftTurn-v1`` (see the module docstring)."""
+    feats = [min(max(to_conflict, -20.0), SENSOR_RANGE) / SENSOR_RANGE]
+    for a in approaches:
+        if a is None:
+            feats += [1.0, 1.0]
+        else:
+            feats += [
+                min(max(a.distance, -10.0), SENSOR_RANGE) / SENSOR_RANGE,
+                min(max(a.distance, 0.0) / max(a.speed, 0.1), 20.0) / 20.0,
+            ]
+    return feats

@@ -1,0 +1,74 @@
+"""The paper's metrics (Section V.E) as pure functions of episode records, each with its uncertainty.
+
+Every estimate carries the number of episodes it rests on and a 95% confidence interval: Wilson's
+interval for rates (SR, CR), Student's t interval for means (AS, AR).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Sequence
+from dataclasses import asdict, dataclass
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from scipy import stats
+
+if TYPE_CHECKING:
+    from robustdrive.evaluation.rollout import EpisodeRecord
+
+Z95 = 1.959963984540054
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """A point estimate with its spread (std over episodes), 95% CI, and sample size."""
+
+    value: float
+    std: float
+    low: float
+    high: float
+    n: int
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain data for JSON."""
+        return asdict(self)
+
+    def __str__(self) -> str:
+        return f"{self.value:.3f} [{self.low:.3f}, {self.high:.3f}]"
+
+
+def proportion(flags: Iterable[bool]) -> Estimate:
+    """A rate with Wilson's 95% interval (sound at 0 and 1, unlike the normal approximation)."""
+    values = [bool(f) for f in flags]
+    n = len(values)
+    if n == 0:
+        return Estimate(math.nan, math.nan, math.nan, math.nan, 0)
+    p = sum(values) / n
+    denom = 1 + Z95**2 / n
+    centre = (p + Z95**2 / (2 * n)) / denom
+    half = Z95 * math.sqrt(p * (1 - p) / n + Z95**2 / (4 * n * n)) / denom
+    return Estimate(p, math.sqrt(p * (1 - p)), max(0.0, centre - half), min(1.0, centre + half), n)
+
+
+def sample_mean(values: Sequence[float]) -> Estimate:
+    """A mean with the standard deviation and Student's t 95% interval."""
+    arr = np.asarray(values, dtype=np.float64)
+    n = arr.size
+    if n == 0:
+        return Estimate(math.nan, math.nan, math.nan, math.nan, 0)
+    mean = float(arr.mean())
+    std = float(arr.std(ddof=1)) if n > 1 else 0.0
+    half = float(stats.t.ppf(0.975, n - 1) * std / math.sqrt(n)) if n > 1 else math.inf
+    return Estimate(mean, std, mean - half, mean + half, n)
+
+
+def episode_metrics(records: Sequence[EpisodeRecord]) -> dict[str, Estimate]:
+    """SR, CR, timeout rate, AS (mean speed over all driven steps of an episode) and AR."""
+    return {
+        "SR": proportion(r.success for r in records),
+        "CR": proportion(r.collision for r in records),
+        "timeout": proportion(not r.success and not r.collision for r in records),
+        "AS": sample_mean([r.mean_speed for r in records]),
+        "AR": sample_mean([r.episode_return for r in records]),
+    }
