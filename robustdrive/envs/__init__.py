@@ -7,6 +7,7 @@ import gymnasium as gym
 from robustdrive.envs.left_turn import EgoInsertionError, EnvConfig, LeftTurnEnv
 from robustdrive.envs.scenario import PRESETS, ScenarioConfig, VehicleType, load_scenario
 from robustdrive.envs.sumo import SumoError, SumoNotFoundError
+from robustdrive.envs.vec_env import make_vec_env
 
 ENV_IDS = {"robustdrive/LeftTurn-v0": "paper", "robustdrive/LeftTurn-v1": "extended"}
 
@@ -35,5 +36,6 @@ __all__ = [
     "SumoNotFoundError",
     "VehicleType",
     "load_scenario",
+    "make_vec_env",
     "register_envs",
 ]

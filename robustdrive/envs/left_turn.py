@@ -6,11 +6,13 @@ checked for overlap with every vehicle near it, besides SUMO's own collision rep
 check misses real overlaps on the second internal lane of the left turn, and a 1 s step lets cars
 pass through each other between steps (``../shared/SUMO-NOTES.md``).
 
-Episodes and seeds. ``reset(seed=s)`` (re)loads SUMO with a seed drawn from ``s``, simulates the
-warm-up and inserts the ego: the episode is then a function of ``s`` and the actions. A ``reset()``
-without a seed continues the running traffic (removing the old ego, waiting a random extra time, then
-inserting a new one), which skips the warm-up; the whole sequence of episodes after a seeded reset is
-still a function of that seed. Evaluations reset with a seed every episode.
+Episodes and seeds. ``reset(seed=s)`` draws from ``s`` a warmed-up traffic state (one of
+``state_pool_size``, each ``warmup`` seconds of SUMO traffic, built once and cached on disk) and a
+SUMO seed, reloads SUMO with that seed, restores the state, waits a seeded extra time and inserts the
+ego: the episode is then a function of ``s`` and the actions. A ``reset()`` without a seed continues
+the running traffic (removing the old ego, waiting a random extra time, inserting a new one); the
+sequence of episodes after a seeded reset is still a function of that seed. Evaluations reset with a
+seed every episode.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
+import os
 from dataclasses import dataclass, field
 from typing import Any, SupportsFloat
 
@@ -361,25 +364,42 @@ class LeftTurnEnv(gym.Env[np.ndarray, np.ndarray]):
             "--no-step-log", "true",
             "--no-warnings", "true",
             "--duration-log.disable", "true",
+            "--save-state.rng",
         ]  # fmt: skip
 
     def _load(self) -> None:
-        """(Re)load SUMO with a seed from ``np_random`` and simulate the warm-up."""
+        """Reload SUMO with a seed from ``np_random`` and restore a warmed-up state drawn from the pool.
+
+        SUMO restores a saved state's RNG relative to the RNG it has when loading, so a state alone
+        does not fix what follows; ``load(--seed X)`` first resets the RNG, and then (X, state) fixes
+        the episode exactly. States are built once (``warmup`` seconds of traffic from SUMO seed k) and
+        cached beside the scenario's files.
+        """
         if self._files is None:
-            self._files = scenario.build_scenario(
-                self.scenario, sumo.binary("netconvert"), sumo.version()
-            )
+            self._files = scenario.build_scenario(self.scenario, sumo.binary("netconvert"), sumo.version())
+        k = int(self.np_random.integers(0, self.scenario.state_pool_size))
         self._sumo_seed = int(self.np_random.integers(0, 2**31 - 1))
+        state = self._files.states / f"warm_{k}.sbx"
+        if not state.is_file():
+            self._start(k)
+            for _ in range(round(self.scenario.warmup / self.dt)):
+                self._sim.step()
+            state.parent.mkdir(parents=True, exist_ok=True)
+            tmp = state.with_name(f".{state.name}.{os.getpid()}.tmp.sbx")
+            self._sim.simulation.saveState(str(tmp))
+            os.replace(tmp, state)
+        self._start(self._sumo_seed)
+        self._sim.simulation.loadState(str(state))
+        self._live = True
+
+    def _start(self, seed: int) -> None:
         first = not self._sim.running
-        self._sim.start(self._sumo_args(self._sumo_seed))
-        if first or self._tc is None:
+        self._sim.start(self._sumo_args(seed))
+        if first:
             self._tc = self._sim.constants
             self._read_geometry()
         self._ego_present = False
         self._dims.clear()
-        for _ in range(round(self.scenario.warmup / self.dt)):
-            self._sim.step()
-        self._live = True
 
     def _insert_ego(self) -> None:
         tc = self._tc
