@@ -146,7 +146,8 @@ def markdown_table(results: Sequence[dict[str, Any]]) -> str:
             m = r["metrics"]
             lines.append(
                 f"| {r['arrival_probability']:.1f} | {r['driver']} | {_ci(m['SR'])} | {_ci(m['CR'])} | "
-                f"{m['timeout']['value']:.2f} | {m['AS']['value']:.1f} ± {m['AS']['std']:.1f} | {r['episodes']} |"
+                f"{m['timeout']['value']:.2f} | {m['AS']['value']:.1f} ± {m['AS']['std']:.1f} | "
+                f"{r['episodes']} |"
             )
         lines.append("")
     return "\n".join(lines)

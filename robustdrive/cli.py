@@ -14,7 +14,9 @@ from robustdrive import __version__
 
 
 def _add_scenario(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--scenario", default="default", help="preset (default, flow1, flow2, yield) or a YAML file")
+    p.add_argument(
+        "--scenario", default="default", help="preset (default, flow1, flow2, yield) or a YAML file"
+    )
     p.add_argument("--backend", default="libsumo", choices=["libsumo", "traci"], help="SUMO backend")
 
 
@@ -37,8 +39,11 @@ def cmd_env_check(args: argparse.Namespace) -> int:
 
     config = load_scenario(args.scenario)
     print(f"robustdrive {__version__}, SUMO {sumo.version()} ({args.backend}), cache {cache_root()}")
-    print(f"scenario {config.name!r}: p = {config.arrival_probability}, ego starts {config.ego_start_distance} m "
-          f"before the stop line, {config.lanes} lanes a direction")
+    print(
+        f"scenario {config.name!r}: p = {config.arrival_probability}, "
+        f"ego starts {config.ego_start_distance} m "
+        f"before the stop line, {config.lanes} lanes a direction"
+    )
     for driver in ("always-go", "cautious"):
         t0 = time.perf_counter()
         result = drive(args.scenario, driver, args.episodes, seed=args.seed, backend=args.backend)
@@ -51,8 +56,14 @@ def cmd_drive(args: argparse.Namespace) -> int:
     """Evaluate one scripted driver."""
     from robustdrive.calibration import drive
 
-    result = drive(args.scenario, args.driver, args.episodes, seed=args.seed,
-                   arrival_probability=args.p, backend=args.backend)
+    result = drive(
+        args.scenario,
+        args.driver,
+        args.episodes,
+        seed=args.seed,
+        arrival_probability=args.p,
+        backend=args.backend,
+    )
     print(_metrics_line(result))
     if args.json:
         from robustdrive.io import atomic_write_text
@@ -70,12 +81,22 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
 
     def progress(result: dict[str, Any], done: int, total: int) -> None:
         elapsed = time.perf_counter() - t0
-        print(f"[{done}/{total}] {result['scenario']} p={result['arrival_probability']:.1f} "
-              f"{_metrics_line(result)}  ({elapsed:.0f} s)", flush=True)
+        print(
+            f"[{done}/{total}] {result['scenario']} p={result['arrival_probability']:.1f} "
+            f"{_metrics_line(result)}  ({elapsed:.0f} s)",
+            flush=True,
+        )
 
-    results = calibrate(Path(args.runs), presets=args.presets, probabilities=args.probabilities,
-                        drivers=args.drivers, episodes=args.episodes, seed=args.seed,
-                        workers=args.workers, on_row=progress)
+    results = calibrate(
+        Path(args.runs),
+        presets=args.presets,
+        probabilities=args.probabilities,
+        drivers=args.drivers,
+        episodes=args.episodes,
+        seed=args.seed,
+        workers=args.workers,
+        on_row=progress,
+    )
     table = markdown_table(results)
     print(table)
     if args.out:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from itertools import pairwise
 
 Point = tuple[float, float]
 
@@ -45,16 +46,16 @@ def rectangles_overlap(a: Sequence[Point], b: Sequence[Point]) -> bool:
 
 def polyline_length(points: Sequence[Point]) -> float:
     """Total length of a polyline."""
-    return sum(math.dist(p, q) for p, q in zip(points, points[1:], strict=False))
+    return sum(math.dist(p, q) for p, q in pairwise(points))
 
 
 def first_crossing(path: Sequence[Point], other: Sequence[Point]) -> tuple[float, float] | None:
     """Arc positions (along ``path``, along ``other``) of the first point where the polylines cross."""
     best: tuple[float, float] | None = None
     s_path = 0.0
-    for p, q in zip(path, path[1:], strict=False):
+    for p, q in pairwise(path):
         s_other = 0.0
-        for r, t in zip(other, other[1:], strict=False):
+        for r, t in pairwise(other):
             hit = _segment_intersection(p, q, r, t)
             if hit is not None:
                 u, v = hit
@@ -86,7 +87,7 @@ def _segment_intersection(p: Point, q: Point, r: Point, t: Point) -> tuple[float
 def point_at(points: Sequence[Point], s: float) -> tuple[float, float, float]:
     """Position and SUMO heading (deg) at arc ``s`` along a polyline (clamped to its ends)."""
     acc = 0.0
-    for p, q in zip(points, points[1:], strict=False):
+    for p, q in pairwise(points):
         seg = math.dist(p, q)
         if acc + seg >= s or q is points[-1]:
             frac = min(max((s - acc) / seg, 0.0), 1.0) if seg > 0 else 0.0
@@ -101,7 +102,7 @@ def _lane_frame(lane: Sequence[Point], p: Point) -> tuple[float, float]:
     """(signed lateral offset, arc along) of point ``p`` relative to the nearest segment of ``lane``."""
     best: tuple[float, float, float] | None = None
     acc = 0.0
-    for a, b in zip(lane, lane[1:], strict=False):
+    for a, b in pairwise(lane):
         seg = math.dist(a, b)
         ux, uy = (b[0] - a[0]) / seg, (b[1] - a[1]) / seg
         rx, ry = p[0] - a[0], p[1] - a[1]
@@ -117,7 +118,12 @@ def _lane_frame(lane: Sequence[Point], p: Point) -> tuple[float, float]:
 
 
 def swept_conflict(
-    path: Sequence[Point], lane: Sequence[Point], half_width: float, length: float, width: float, step: float = 0.1
+    path: Sequence[Point],
+    lane: Sequence[Point],
+    half_width: float,
+    length: float,
+    width: float,
+    step: float = 0.1,
 ) -> tuple[float, float, float, float] | None:
     """Where a vehicle following ``path`` overlaps the strip of ``lane`` (centre line ± ``half_width``).
 

@@ -29,7 +29,15 @@ import numpy as np
 
 from robustdrive.envs import geometry, observation, scenario, sumo
 from robustdrive.envs.observation import Approach, VehicleState
-from robustdrive.envs.scenario import EGO_ID, EGO_IN, EGO_OUT, EGO_ROUTE, EGO_TYPE, ONCOMING_IN, ScenarioConfig
+from robustdrive.envs.scenario import (
+    EGO_ID,
+    EGO_IN,
+    EGO_OUT,
+    EGO_ROUTE,
+    EGO_TYPE,
+    ONCOMING_IN,
+    ScenarioConfig,
+)
 
 log = logging.getLogger(__name__)
 
@@ -67,7 +75,9 @@ class EnvConfig:
     def __post_init__(self) -> None:
         object.__setattr__(self, "scenario_config", scenario.load_scenario(self.scenario))
         if self.observation not in observation.OBSERVATIONS:
-            raise ValueError(f"unknown observation {self.observation!r}; choose one of {observation.OBSERVATIONS}")
+            raise ValueError(
+                f"unknown observation {self.observation!r}; choose one of {observation.OBSERVATIONS}"
+            )
         if self.backend not in sumo.BACKENDS:
             raise ValueError(f"unknown backend {self.backend!r}; choose one of {sumo.BACKENDS}")
         if self.max_steps < 1:
@@ -184,7 +194,9 @@ class LeftTurnEnv(gym.Env[np.ndarray, np.ndarray]):
                 self._load()
             else:
                 self._remove_ego()
-            extra = int(self.np_random.integers(0, max(1, round(self.scenario.state_offset_window / self.dt))))
+            extra = int(
+                self.np_random.integers(0, max(1, round(self.scenario.state_offset_window / self.dt)))
+            )
             for _ in range(extra):
                 self._sim.step()
             self._insert_ego()
@@ -309,7 +321,7 @@ class LeftTurnEnv(gym.Env[np.ndarray, np.ndarray]):
         ex, ey = ego[tc.VAR_POSITION]
         me = VehicleState(ex, ey, ego[tc.VAR_ANGLE], ego[tc.VAR_SPEED])
         others = [
-            VehicleState(*v[tc.VAR_POSITION], v[tc.VAR_ANGLE], v[tc.VAR_SPEED])
+            VehicleState(v[tc.VAR_POSITION][0], v[tc.VAR_POSITION][1], v[tc.VAR_ANGLE], v[tc.VAR_SPEED])
             for vid, v in self._near.items()
             if vid != EGO_ID
         ]
@@ -425,7 +437,14 @@ class LeftTurnEnv(gym.Env[np.ndarray, np.ndarray]):
         vehicle.setSpeedMode(EGO_ID, 0)
         vehicle.setLaneChangeMode(EGO_ID, 0)
         vehicle.setSpeed(EGO_ID, 0.0)
-        vars_ = [tc.VAR_POSITION, tc.VAR_ANGLE, tc.VAR_SPEED, tc.VAR_ROAD_ID, tc.VAR_LANEPOSITION, tc.VAR_DISTANCE]
+        vars_ = [
+            tc.VAR_POSITION,
+            tc.VAR_ANGLE,
+            tc.VAR_SPEED,
+            tc.VAR_ROAD_ID,
+            tc.VAR_LANEPOSITION,
+            tc.VAR_DISTANCE,
+        ]
         vehicle.subscribe(EGO_ID, vars_)
         vehicle.subscribeContext(
             EGO_ID, tc.CMD_GET_VEHICLE_VARIABLE, observation.SENSOR_RANGE,
@@ -435,7 +454,9 @@ class LeftTurnEnv(gym.Env[np.ndarray, np.ndarray]):
         self._ego_present = True
         self._speed_cmd = 0.0
         if self._collision(tc) is not None:
-            raise EgoInsertionError("the ego collided at insertion; check the scenario's traffic near its start")
+            raise EgoInsertionError(
+                "the ego collided at insertion; check the scenario's traffic near its start"
+            )
 
     def _remove_ego(self) -> None:
         vehicle = self._sim.vehicle
@@ -506,7 +527,9 @@ class LeftTurnEnv(gym.Env[np.ndarray, np.ndarray]):
                 self.scenario.ego_length, self.scenario.ego_width,
             )  # fmt: skip
             if hit is None or zone is None:
-                raise sumo.SumoError("the ego's left turn does not cross an oncoming lane; check the scenario net")
+                raise sumo.SumoError(
+                    "the ego's left turn does not cross an oncoming lane; check the scenario net"
+                )
             crossing = path.arc_of_shape_position(hit[1])
             self._crossings.append(crossing)
             first, last, lo, hi = zone

@@ -153,9 +153,7 @@ class ScenarioConfig:
         """Hash of every field that shapes the simulation, the SUMO version and the file format."""
         data = self.to_dict()
         data.pop("name")
-        payload = json.dumps(
-            {"config": data, "sumo": sumo_version, "format": FORMAT_VERSION}, sort_keys=True
-        )
+        payload = json.dumps({"config": data, "sumo": sumo_version, "format": FORMAT_VERSION}, sort_keys=True)
         return hashlib.sha256(payload.encode()).hexdigest()[:16]
 
 
@@ -173,7 +171,7 @@ PRESETS = ("default", "flow1", "flow2", "yield")
 
 
 def load_scenario(spec: str | os.PathLike[str] | ScenarioConfig | dict[str, Any]) -> ScenarioConfig:
-    """Resolve a preset name (``default``, ``flow1``, ``flow2``, ``yield``), a YAML path, a dict or a config."""
+    """A scenario from a preset name (default, flow1, flow2, yield), a YAML path, a dict or a config."""
     if isinstance(spec, ScenarioConfig):
         return spec
     if isinstance(spec, dict):
@@ -185,7 +183,9 @@ def load_scenario(spec: str | os.PathLike[str] | ScenarioConfig | dict[str, Any]
     elif path.is_file():
         text = path.read_text()
     else:
-        raise ValueError(f"unknown scenario {str(spec)!r}: give a preset ({', '.join(PRESETS)}) or a YAML file")
+        raise ValueError(
+            f"unknown scenario {str(spec)!r}: give a preset ({', '.join(PRESETS)}) or a YAML file"
+        )
     try:
         data = yaml.safe_load(text) or {}
     except yaml.YAMLError as exc:
@@ -297,7 +297,9 @@ def _connections_xml(c: ScenarioConfig) -> str:
     # connection of an edge is given netconvert computes none of the others, so all of S_in's are listed.
     left = c.lanes - 1
     rows = [f'  <connection from="{EGO_IN}" to="{EGO_OUT}" fromLane="{left}" toLane="{min(1, left)}"/>']
-    rows += [f'  <connection from="{EGO_IN}" to="N_out" fromLane="{i}" toLane="{i}"/>' for i in range(c.lanes)]
+    rows += [
+        f'  <connection from="{EGO_IN}" to="N_out" fromLane="{i}" toLane="{i}"/>' for i in range(c.lanes)
+    ]
     rows.append(f'  <connection from="{EGO_IN}" to="E_out" fromLane="0" toLane="0"/>')
     return "<connections>\n" + "\n".join(rows) + "\n</connections>\n"
 
@@ -313,7 +315,7 @@ def _routes_xml(c: ScenarioConfig) -> str:
     )
     for t in c.background_types:
         lines.append(
-            f"  <vType id={quoteattr(t.id)} vClass=\"passenger\" length=\"{t.length}\" width=\"{t.width}\" "
+            f'  <vType id={quoteattr(t.id)} vClass="passenger" length="{t.length}" width="{t.width}" '
             f'accel="{t.accel}" decel="{t.decel}" sigma="{t.sigma}" maxSpeed="{t.max_speed}" '
             f'laneChangeModel="LC2013" carFollowModel="Krauss"/>'
         )

@@ -10,6 +10,7 @@ SUMO is looked up lazily, when a simulation is started, never at import time.
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import logging
 import subprocess
@@ -53,7 +54,9 @@ def binary(name: str = "sumo") -> str:
     try:
         subprocess.run([path, "--version"], capture_output=True, check=True, timeout=30)
     except (OSError, subprocess.SubprocessError) as exc:
-        raise SumoNotFoundError(f"SUMO binary {name!r} is missing or broken ({exc}); reinstall: {INSTALL_HINT}") from None
+        raise SumoNotFoundError(
+            f"SUMO binary {name!r} is missing or broken ({exc}); reinstall: {INSTALL_HINT}"
+        ) from None
     return path
 
 
@@ -190,10 +193,8 @@ class Simulation:
             self._proc = None
 
     def __del__(self) -> None:
-        try:
+        with contextlib.suppress(Exception):  # at interpreter shutdown modules may already be gone
             self.close()
-        except Exception:  # interpreter shutdown: modules may already be gone
-            pass
 
 
 def libsumo_in_use() -> bool:

@@ -17,7 +17,9 @@ from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
 from robustdrive.envs import sumo
 
 
-def _factory(env_id: str, rank: int, seed: int | None, kwargs: dict[str, Any]) -> Callable[[], gym.Env[Any, Any]]:
+def _factory(
+    env_id: str, rank: int, seed: int | None, kwargs: dict[str, Any]
+) -> Callable[[], gym.Env[Any, Any]]:
     def make() -> gym.Env[Any, Any]:
         import robustdrive  # noqa: F401  (registers the ids in a fresh subprocess)
 
@@ -56,4 +58,5 @@ def make_vec_env(
     fns = [_factory(env_id, i, seed, kwargs) for i in range(n_envs)]
     if issubclass(vec_env_cls, SubprocVecEnv):
         return SubprocVecEnv(fns, start_method=start_method)
-    return vec_env_cls(fns)  # type: ignore[call-arg]
+    # VecEnv subclasses other than these two take env factories too, as DummyVecEnv does.
+    return vec_env_cls(fns)  # type: ignore[arg-type]
