@@ -36,7 +36,7 @@ def make_vec_env(
     n_envs: int = 1,
     seed: int | None = None,
     *,
-    vec_env_cls: type[VecEnv] | None = None,
+    vec_env_cls: type[DummyVecEnv] | type[SubprocVecEnv] | None = None,
     start_method: str = "forkserver",
     env_kwargs: dict[str, Any] | None = None,
 ) -> VecEnv:
@@ -58,5 +58,4 @@ def make_vec_env(
     fns = [_factory(env_id, i, seed, kwargs) for i in range(n_envs)]
     if issubclass(vec_env_cls, SubprocVecEnv):
         return SubprocVecEnv(fns, start_method=start_method)
-    # VecEnv subclasses other than these two take env factories too, as DummyVecEnv does.
-    return vec_env_cls(fns)  # type: ignore[arg-type]
+    return vec_env_cls(fns)
