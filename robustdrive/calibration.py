@@ -39,8 +39,9 @@ class Row:
     seed: int
 
     def key(self) -> str:
-        """File name of this row's result (a hash of every field)."""
-        payload = json.dumps(self.__dict__, sort_keys=True)
+        """File name of this row's result: a hash of every field and of the resolved scenario."""
+        scenario = load_scenario(self.scenario).to_dict()
+        payload = json.dumps({**self.__dict__, "resolved": scenario}, sort_keys=True)
         return hashlib.sha256(payload.encode()).hexdigest()[:16]
 
 

@@ -63,6 +63,8 @@ class VehicleType:
     width: float = 1.8
     #: Fraction of the oncoming arrival probability p given to this type.
     share: float = 1.0
+    #: LC2013 eagerness to return to the right lane (``lcKeepRight``); 0 keeps cars on their lane.
+    keep_right: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -317,7 +319,7 @@ def _routes_xml(c: ScenarioConfig) -> str:
         lines.append(
             f'  <vType id={quoteattr(t.id)} vClass="passenger" length="{t.length}" width="{t.width}" '
             f'accel="{t.accel}" decel="{t.decel}" sigma="{t.sigma}" maxSpeed="{t.max_speed}" '
-            f'laneChangeModel="LC2013" carFollowModel="Krauss"/>'
+            f'laneChangeModel="LC2013" lcKeepRight="{t.keep_right}" carFollowModel="Krauss"/>'
         )
     lines.append(f'  <route id="{EGO_ROUTE}" edges="{EGO_IN} {EGO_OUT}"/>')
     movements = [("N", "S")] + [
