@@ -6,10 +6,14 @@ observation) and ``robustdrive/LeftTurn-v1`` (the extended one).
 
 from __future__ import annotations
 
+import warnings
+
 from robustdrive.envs import EnvConfig, LeftTurnEnv, ScenarioConfig, register_envs
 
 __version__ = "0.1.0"
 
 register_envs()
+# gymnasium reads -v0 beside -v1 as an outdated version; here they are two observations of one scenario.
+warnings.filterwarnings("ignore", message=r".*robustdrive/LeftTurn-v0 is out of date")
 
 __all__ = ["EnvConfig", "LeftTurnEnv", "ScenarioConfig", "__version__"]

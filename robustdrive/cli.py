@@ -44,11 +44,24 @@ def cmd_env_check(args: argparse.Namespace) -> int:
         f"ego starts {config.ego_start_distance} m "
         f"before the stop line, {config.lanes} lanes a direction"
     )
+    counts = {}
     for driver in ("always-go", "cautious"):
         t0 = time.perf_counter()
         result = drive(args.scenario, driver, args.episodes, seed=args.seed, backend=args.backend)
         print(_metrics_line(result) + f"  {time.perf_counter() - t0:.1f} s")
-    print("env-check passed: SUMO runs, collisions and successes are detected.")
+        m = result["metrics"]
+        counts[driver] = (round(m["CR"]["value"] * args.episodes), round(m["SR"]["value"] * args.episodes))
+    crashes, got_through = counts["always-go"][0], counts["cautious"][1]
+    print(
+        f"always-go collided in {crashes}/{args.episodes} episodes; the gap-accepting driver got through "
+        f"in {got_through}/{args.episodes}."
+    )
+    if got_through == 0:
+        print(
+            "env-check FAILED: no episode succeeded; the scenario or SUMO install is broken", file=sys.stderr
+        )
+        return 1
+    print("env-check passed: SUMO runs and the scenario behaves.")
     return 0
 
 

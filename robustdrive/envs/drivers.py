@@ -157,7 +157,7 @@ class GapAcceptingDriver:
         if to_conflict <= 0 or self.gap_ok(v, to_conflict, lanes):
             return np.ones(1, dtype=np.float32)
         # Largest acceleration after which the ego can still stop before the conflict area.
-        room = to_conflict - self.stop_buffer
+        room = max(to_conflict - self.stop_buffer, 0.0)
         for a in np.linspace(1.0, -1.0, 41):
             v_next, travelled = self._advance(v, float(a))
             if travelled + v_next**2 / (2 * self.beta) <= room:

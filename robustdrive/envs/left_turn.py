@@ -42,6 +42,9 @@ from robustdrive.envs.scenario import (
 log = logging.getLogger(__name__)
 
 
+#: ``collision_source`` values: SUMO's own report, the ego vanished, or the footprint check.
+COLLISION_SOURCES = ("sumo", "vanished", "footprint")
+
 #: Seconds SUMO may keep the ego pending before its insertion counts as failed.
 INSERT_WAIT = 10.0
 
@@ -143,14 +146,24 @@ class LeftTurnEnv(gym.Env[np.ndarray, np.ndarray]):
     """Unprotected left turn across oncoming traffic at an unsignalized priority junction.
 
     Action: Box([-1], [1]) — acceleration as a fraction of β (7.6 m/s²); speed is clipped to [0, v_max].
-    Reward: Eq. (10), v/v_max − 1[collision]. Terminated on collision; truncated after T decisions.
+    Reward: Eq. (10), v/v_max − 1[collision]. Terminated on collision (or when the ego drives off the end
+    of its route, which takes more than 46 decisions); truncated after T decisions.
     ``info``: ``collision``, ``success`` (last step only: through the turn without collision),
     ``cleared``, ``speed``, ``sim_time``, ``step``, ``collision_source``, ``sumo_seed``.
     """
 
     metadata = {"render_modes": ["human"]}  # noqa: RUF012 (gymnasium's convention)
 
-    def __init__(self, config: EnvConfig | dict[str, Any] | None = None, **overrides: Any) -> None:
+    def __init__(
+        self,
+        config: EnvConfig | dict[str, Any] | None = None,
+        render_mode: str | None = None,
+        **overrides: Any,
+    ) -> None:
+        if render_mode == "human":  # gymnasium's way to ask for a window: sumo-gui, through traci
+            overrides = {**overrides, "gui": True, "backend": "traci"}
+        elif render_mode is not None:
+            raise ValueError(f"unsupported render_mode {render_mode!r}; use 'human' (sumo-gui) or None")
         if config is None or isinstance(config, dict):
             config = EnvConfig.from_dict({**(config or {}), **overrides})
         elif overrides:
@@ -182,6 +195,8 @@ class LeftTurnEnv(gym.Env[np.ndarray, np.ndarray]):
         self._ego: dict[int, Any] = {}
         self._near: dict[str, dict[int, Any]] = {}
         self._cleared = False
+        self._episode_over = False
+        self._exit_length = math.inf
 
     # ------------------------------------------------------------------ gymnasium API
     def reset(
@@ -205,11 +220,12 @@ class LeftTurnEnv(gym.Env[np.ndarray, np.ndarray]):
             raise sumo.SumoError(f"SUMO failed during reset: {exc}") from None
         self._step = 0
         self._cleared = False
-        return self.observe(), self._info(collision=False, source=None, truncated=False)
+        self._episode_over = False
+        return self.observe(), self._info(collision=False, source=None, ended=False)
 
     def step(self, action: Any) -> tuple[np.ndarray, SupportsFloat, bool, bool, dict[str, Any]]:
         """Apply one acceleration decision for ``decision_period`` seconds."""
-        if not self._ego_present:
+        if not self._ego_present or self._episode_over:
             raise RuntimeError("step() called before reset() or after the episode ended; call reset() first")
         accel = self._check_action(action)
         try:
@@ -219,12 +235,15 @@ class LeftTurnEnv(gym.Env[np.ndarray, np.ndarray]):
             self._ego_present = False
             raise sumo.SumoError(f"SUMO failed during step: {exc}") from None
         self._step += 1
-        collision = source is not None
+        collision = source in COLLISION_SOURCES
         obs = self.observe()
-        terminated = collision
-        truncated = not collision and self._step >= self.config.max_steps
+        terminated = source is not None  # a collision, or the ego reached the end of its route
+        truncated = not terminated and self._step >= self.config.max_steps
         reward = self._reward(collision)
-        info = self._info(collision=collision, source=source, truncated=truncated)
+        info = self._info(
+            collision=collision, source=source if collision else None, ended=terminated or truncated
+        )
+        self._episode_over = terminated or truncated
         if collision:
             self._remove_ego()
         return obs, reward, terminated, truncated, info
@@ -250,20 +269,21 @@ class LeftTurnEnv(gym.Env[np.ndarray, np.ndarray]):
         return min(max(a, -1.0), 1.0)
 
     def _simulate(self, accel: float) -> str | None:
-        """Run the sub-steps of one decision; return the collision source, or None."""
+        """Run the sub-steps of one decision; return what ended the episode (see ``_check``), or None."""
         tc = self._tc
         vehicle = self._sim.vehicle
         for _ in range(self.config.substeps):
             self._speed_cmd = min(max(self._speed_cmd + accel * self.beta * self.dt, 0.0), self.v_max)
             vehicle.setSpeed(EGO_ID, self._speed_cmd)
             self._sim.step()
-            source = self._collision(tc)
+            source = self._check(tc)
             if source is not None:
                 return source
         return None
 
-    def _collision(self, tc: Any) -> str | None:
-        """Check SUMO's report, the ego's presence and its footprint, after one sub-step."""
+    def _check(self, tc: Any) -> str | None:
+        """After one sub-step: a collision source (SUMO's report, the ego vanished, a footprint
+        overlap), ``"arrived"`` if the ego drove off the end of its route, or None."""
         sim = self._sim
         if sim.simulation.getCollidingVehiclesNumber() > 0:
             for c in sim.simulation.getCollisions():
@@ -271,6 +291,10 @@ class LeftTurnEnv(gym.Env[np.ndarray, np.ndarray]):
                     return "sumo"
         ego = sim.vehicle.getSubscriptionResults(EGO_ID)
         if not ego:
+            last = self._ego
+            reach_end = self._exit_length - self.v_max * self.dt - 1.0
+            if last and last[tc.VAR_ROAD_ID] == EGO_OUT and last[tc.VAR_LANEPOSITION] >= reach_end:
+                return "arrived"
             return "vanished"
         self._ego = ego
         self._near = sim.vehicle.getContextSubscriptionResults(EGO_ID) or {}
@@ -297,12 +321,12 @@ class LeftTurnEnv(gym.Env[np.ndarray, np.ndarray]):
         """Eq. (10): r = v/v_max − c(s, a)."""
         return self._last_speed / self.v_max - (1.0 if collision else 0.0)
 
-    def _info(self, *, collision: bool, source: str | None, truncated: bool) -> dict[str, Any]:
+    def _info(self, *, collision: bool, source: str | None, ended: bool) -> dict[str, Any]:
         return {
             "collision": collision,
             "collision_source": source,
             "cleared": self._cleared and not collision,
-            "success": truncated and self._cleared,
+            "success": ended and self._cleared and not collision,
             "speed": self._last_speed,
             "sim_time": float(self._sim.simulation.getTime()),
             "step": self._step,
@@ -453,7 +477,7 @@ class LeftTurnEnv(gym.Env[np.ndarray, np.ndarray]):
         self._sim.step()  # subscriptions deliver results from the next step on
         self._ego_present = True
         self._speed_cmd = 0.0
-        if self._collision(tc) is not None:
+        if self._check(tc) is not None:
             raise EgoInsertionError(
                 "the ego collided at insertion; check the scenario's traffic near its start"
             )
@@ -543,6 +567,7 @@ class LeftTurnEnv(gym.Env[np.ndarray, np.ndarray]):
             )
         # The conflict area starts where the ego's footprint first touches an oncoming lane.
         self._entry_arc = min(z.enter for z in self._zones)
+        self._exit_length = self._sim.lane.getLength(ego_path.lanes[-1])
         approach_len = self._sim.lane.getLength(f"{EGO_IN}_{lanes - 1}")
         self._depart_pos = approach_len - self.scenario.ego_start_distance
 

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import contextlib
 import importlib
+import io
 import logging
 import subprocess
 import weakref
@@ -150,7 +151,8 @@ class Simulation:
         )
         try:
             # traci.start sleeps 1 s between connection attempts; connect directly with short waits.
-            self._conn = traci.connect(port, numRetries=500, proc=self._proc, waitBetweenRetries=0.01)
+            with contextlib.redirect_stdout(io.StringIO()):  # traci prints every failed attempt
+                self._conn = traci.connect(port, numRetries=500, proc=self._proc, waitBetweenRetries=0.01)
         except error_types() as exc:
             err = self._proc.stderr.read().decode(errors="replace").strip() if self._proc.stderr else ""
             self._kill()

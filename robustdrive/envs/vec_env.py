@@ -8,19 +8,22 @@ subprocess (SB3's ``SubprocVecEnv``) and refuses an in-process vectoriser for mo
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import gymnasium as gym
-from stable_baselines3.common.monitor import Monitor
-from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
 
 from robustdrive.envs import sumo
+
+if TYPE_CHECKING:  # stable-baselines3 pulls in torch: import it only when vectorising
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
 
 
 def _factory(
     env_id: str, rank: int, seed: int | None, kwargs: dict[str, Any]
 ) -> Callable[[], gym.Env[Any, Any]]:
     def make() -> gym.Env[Any, Any]:
+        from stable_baselines3.common.monitor import Monitor
+
         import robustdrive  # noqa: F401  (registers the ids in a fresh subprocess)
 
         env = Monitor(gym.make(env_id, **kwargs))
@@ -45,6 +48,8 @@ def make_vec_env(
     One libsumo env runs in this process (``DummyVecEnv``); more run in subprocesses. Passing
     ``vec_env_cls=DummyVecEnv`` with ``n_envs > 1`` on libsumo is refused.
     """
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
     kwargs = dict(env_kwargs or {})
     backend = kwargs.get("backend", "libsumo")
     if vec_env_cls is None:

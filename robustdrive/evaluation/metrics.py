@@ -48,7 +48,9 @@ def proportion(flags: Iterable[bool]) -> Estimate:
     denom = 1 + Z95**2 / n
     centre = (p + Z95**2 / (2 * n)) / denom
     half = Z95 * math.sqrt(p * (1 - p) / n + Z95**2 / (4 * n * n)) / denom
-    return Estimate(p, math.sqrt(p * (1 - p)), max(0.0, centre - half), min(1.0, centre + half), n)
+    low = 0.0 if p == 0.0 else max(0.0, centre - half)
+    high = 1.0 if p == 1.0 else min(1.0, centre + half)
+    return Estimate(p, math.sqrt(p * (1 - p)), low, high, n)
 
 
 def sample_mean(values: Sequence[float]) -> Estimate:

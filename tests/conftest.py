@@ -1,0 +1,166 @@
+"""Shared fixtures: a private scenario cache, env factories that always close, and seeded episode scans.
+
+libsumo holds one simulation per process, so every fixture here closes its env before the next test
+starts, and an autouse guard fails any test that leaves a libsumo simulation running.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import pytest
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    # gymnasium reads LeftTurn-v0 and LeftTurn-v1 as two versions of one env and calls v0 "out of date"
+    # on every make; the two ids are two observations, not versions, so the warning is noise here.
+    config.addinivalue_line(
+        "filterwarnings", r"ignore:.*robustdrive/LeftTurn-v0 is out of date:DeprecationWarning"
+    )
+
+
+#: The seeds every scan below plays (each new seed builds one warm SUMO state, ~70 ms, once a session).
+SCAN_SEEDS = tuple(range(12))
+
+
+@pytest.fixture(scope="session", autouse=True)
+def robustdrive_cache(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Any]:
+    """Point ROBUSTDRIVE_CACHE at a session temp dir before any env builds scenario files."""
+    path = tmp_path_factory.mktemp("robustdrive-cache")
+    old = os.environ.get("ROBUSTDRIVE_CACHE")
+    os.environ["ROBUSTDRIVE_CACHE"] = str(path)
+    yield path
+    if old is None:
+        os.environ.pop("ROBUSTDRIVE_CACHE", None)
+    else:
+        os.environ["ROBUSTDRIVE_CACHE"] = old
+
+
+@pytest.fixture(autouse=True)
+def _no_leaked_libsumo() -> Iterator[None]:
+    """Fail a test that leaves this process's single libsumo simulation running (and stop it)."""
+    yield
+    from robustdrive.envs import sumo
+
+    if sumo.libsumo_in_use():
+        owner = sumo._libsumo_owner() if sumo._libsumo_owner is not None else None
+        if owner is not None:
+            owner.close()
+        pytest.fail("the test left a libsumo simulation running: close every env it creates")
+
+
+@pytest.fixture
+def make_env() -> Iterator[Callable[..., Any]]:
+    """Factory of LeftTurnEnvs that are all closed when the test ends (newest first)."""
+    from robustdrive.envs import LeftTurnEnv
+
+    envs: list[Any] = []
+
+    def make(**kwargs: Any) -> Any:
+        env = LeftTurnEnv(**kwargs)
+        envs.append(env)
+        return env
+
+    yield make
+    for env in reversed(envs):
+        env.close()
+
+
+@pytest.fixture
+def env(make_env: Callable[..., Any]) -> Any:
+    """A default LeftTurn-v0 env (libsumo, paper observation), closed after the test."""
+    return make_env()
+
+
+@dataclass
+class Episode:
+    """Everything one played episode returned."""
+
+    seed: int
+    reset_obs: np.ndarray
+    reset_info: dict[str, Any]
+    actions: list[np.ndarray] = field(default_factory=list)
+    obs: list[np.ndarray] = field(default_factory=list)
+    rewards: list[float] = field(default_factory=list)
+    terminated: list[bool] = field(default_factory=list)
+    truncated: list[bool] = field(default_factory=list)
+    infos: list[dict[str, Any]] = field(default_factory=list)
+    #: The ego's SUMO edge/lane id after each step, from the env's last subscription results.
+    roads: list[str] = field(default_factory=list)
+
+    @property
+    def final(self) -> dict[str, Any]:
+        return self.infos[-1]
+
+    @property
+    def collided(self) -> bool:
+        return bool(self.final["collision"])
+
+    @property
+    def succeeded(self) -> bool:
+        return bool(self.final["success"])
+
+    @property
+    def all_obs(self) -> np.ndarray:
+        return np.stack([self.reset_obs, *self.obs])
+
+
+def play(env: Any, seed: int | None, policy: Callable[[np.ndarray], Any], max_steps: int = 1000) -> Episode:
+    """Reset ``env`` with ``seed`` and drive ``policy`` until the episode ends."""
+    obs, info = env.reset(seed=seed)
+    ep = Episode(seed if seed is not None else -1, obs, info)
+    base = env.unwrapped
+    for _ in range(max_steps):
+        action = policy(obs)
+        obs, reward, terminated, truncated, info = env.step(action)
+        ep.actions.append(np.asarray(action))
+        ep.obs.append(obs)
+        ep.rewards.append(float(reward))
+        ep.terminated.append(bool(terminated))
+        ep.truncated.append(bool(truncated))
+        ep.infos.append(info)
+        ep.roads.append(str(base._ego.get(base._tc.VAR_ROAD_ID, "")))
+        if terminated or truncated:
+            break
+    return ep
+
+
+def full_throttle(_obs: np.ndarray) -> np.ndarray:
+    return np.ones(1, dtype=np.float32)
+
+
+@pytest.fixture(scope="session")
+def play_episode() -> Callable[..., Episode]:
+    """The :func:`play` helper, for test modules."""
+    return play
+
+
+@pytest.fixture(scope="session")
+def always_go_episodes(robustdrive_cache: Any) -> dict[int, Episode]:
+    """Full-throttle episodes of the default preset (LeftTurn-v0) on SCAN_SEEDS, from one env."""
+    from robustdrive.envs import LeftTurnEnv
+
+    env = LeftTurnEnv()
+    try:
+        return {s: play(env, s, full_throttle) for s in SCAN_SEEDS}
+    finally:
+        env.close()
+
+
+@pytest.fixture(scope="session")
+def cautious_episodes(robustdrive_cache: Any) -> dict[int, Episode]:
+    """Privileged gap-accepting episodes of the default preset (LeftTurn-v1) on seeds 0..9."""
+    from robustdrive.envs import LeftTurnEnv
+    from robustdrive.envs.drivers import GapAcceptingDriver
+
+    env = LeftTurnEnv(observation="extended")
+    try:
+        env.reset(seed=0)  # starts SUMO so the driver can read the junction geometry
+        driver = GapAcceptingDriver.for_env(env)
+        return {s: play(env, s, driver.act) for s in SCAN_SEEDS[:10]}
+    finally:
+        env.close()

@@ -1,0 +1,147 @@
+"""Scripted drivers: their decisions on hand-made observations and their outcomes in real SUMO."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from robustdrive.envs.drivers import (
+    DRIVERS,
+    PRESET_ZONES,
+    AlwaysGoDriver,
+    GapAcceptingDriver,
+    RandomDriver,
+)
+from robustdrive.envs.observation import Approach
+from robustdrive.evaluation.rollout import Policy
+
+BETA, V_MAX = 7.6, 15.0
+
+
+def extended_obs(v: float, to_conflict: float, lanes: list[tuple[float, float] | None]) -> np.ndarray:
+    """A LeftTurn-v1 observation with the given ego speed, distance to the conflict area and lane cars."""
+    obs = np.zeros(33, dtype=np.float32)
+    obs[0] = v / V_MAX
+    obs[26] = to_conflict / 200.0
+    for i, car in enumerate(lanes):
+        if car is None:
+            obs[27 + 2 * i : 29 + 2 * i] = 1.0
+        else:
+            d, speed = car
+            obs[27 + 2 * i] = d / 200.0
+            obs[28 + 2 * i] = min(max(d, 0.0) / max(speed, 0.1), 20.0) / 20.0
+    return obs
+
+
+def test_registry_and_protocol() -> None:
+    assert {"always-go": AlwaysGoDriver, "cautious": GapAcceptingDriver, "random": RandomDriver} == DRIVERS
+    for cls in DRIVERS.values():
+        assert isinstance(cls(), Policy)
+
+
+def test_always_go_is_full_throttle() -> None:
+    action = AlwaysGoDriver().act(np.zeros(26, np.float32))
+    assert action.dtype == np.float32
+    np.testing.assert_array_equal(action, [1.0])
+
+
+def test_random_driver_is_seeded_and_in_range() -> None:
+    first = RandomDriver(np.random.default_rng(3)).act(np.zeros(26))
+    d1, d2 = RandomDriver(np.random.default_rng(3)), RandomDriver(np.random.default_rng(3))
+    seq1 = np.concatenate([d1.act(np.zeros(26)) for _ in range(200)])
+    seq2 = np.concatenate([d2.act(np.zeros(26)) for _ in range(200)])
+    np.testing.assert_array_equal(seq1, seq2)
+    np.testing.assert_array_equal(first, seq1[:1])
+    assert seq1.dtype == np.float32
+    assert np.all(seq1 >= -1.0) and np.all(seq1 <= 1.0)
+    assert seq1.min() < -0.5 and seq1.max() > 0.5
+    np.testing.assert_array_equal(RandomDriver().act(None), RandomDriver().act(None))  # default rng: seed 0
+
+
+# ------------------------------------------------------------------------------- gap-accepting driver
+def test_unbound_gap_driver_refuses_the_paper_observation() -> None:
+    with pytest.raises(ValueError, match=r"extended observation .*33 features, got 26"):
+        GapAcceptingDriver().act(np.zeros(26, dtype=np.float32))
+
+
+def test_gap_driver_goes_when_every_lane_is_empty() -> None:
+    action = GapAcceptingDriver().act(extended_obs(0.0, 50.0, [None, None, None]))
+    np.testing.assert_array_equal(action, [1.0])
+
+
+def test_gap_driver_waits_for_a_close_car_and_can_still_stop() -> None:
+    driver = GapAcceptingDriver()
+    obs = extended_obs(0.0, 5.0, [None, None, (20.0, 10.0)])  # a car 2 s from the crossing
+    (a,) = driver.act(obs)
+    assert -1.0 <= a < 1.0
+    v_next, travelled = driver._advance(0.0, float(a))
+    assert travelled + v_next**2 / (2 * BETA) <= 5.0 - driver.stop_buffer + 1e-9
+    # Far enough away the same car leaves room to accelerate (it can still stop later).
+    (a_far,) = driver.act(extended_obs(0.0, 60.0, [None, None, (20.0, 10.0)]))
+    assert a_far == 1.0
+
+
+def test_gap_driver_commits_inside_the_conflict_area() -> None:
+    obs = extended_obs(5.0, -2.0, [(10.0, 10.0), (10.0, 10.0), (10.0, 10.0)])
+    np.testing.assert_array_equal(GapAcceptingDriver().act(obs), [1.0])
+
+
+def test_time_to_cover_and_advance() -> None:
+    d = GapAcceptingDriver()
+    assert d._time_to_cover(0.0, 0.0) == 0.0
+    assert d._time_to_cover(0.0, 3.8) == pytest.approx(1.0)  # ½·β·t² from rest
+    assert d._time_to_cover(15.0, 30.0) == pytest.approx(2.0)  # at v_max already
+    t_cap = 15.0 / BETA
+    d_cap = 0.5 * BETA * t_cap**2
+    assert d._time_to_cover(0.0, d_cap + 15.0) == pytest.approx(t_cap + 1.0)
+    assert d._advance(0.0, 1.0) == pytest.approx((7.6, 3.8))
+    assert d._advance(0.0, -1.0) == pytest.approx((0.0, 0.0))  # cannot go backwards
+    t = 5.0 / BETA  # from 10 m/s the cap is hit after t seconds
+    assert d._advance(10.0, 1.0) == pytest.approx((15.0, 10.0 * t + 0.5 * BETA * t**2 + 15.0 * (1 - t)))
+    assert d._advance(10.0, 0.0) == pytest.approx((10.0, 10.0))
+
+
+def test_gap_ok_bound_and_unbound() -> None:
+    lanes_far = [[], [], [Approach(190.0, 1.0)]]
+    lanes_near = [[], [], [Approach(10.0, 10.0)]]
+    unbound = GapAcceptingDriver()
+    bound = GapAcceptingDriver(env=object())
+    for driver in (unbound, bound):
+        assert driver.gap_ok(0.0, 10.0, [[], [], []])
+        assert driver.gap_ok(0.0, 10.0, lanes_far)
+        assert not driver.gap_ok(0.0, 10.0, lanes_near)
+    # A car that has already crossed (its rear is past the ego's stretch) blocks only an unbound driver,
+    # which cannot see whether another one hides behind it.
+    behind = [[], [], [Approach(-20.0, 10.0)]]
+    assert bound.gap_ok(0.0, 10.0, behind)
+    assert not unbound.gap_ok(0.0, 10.0, behind)
+
+
+def test_for_env_reads_the_preset_geometry(make_env) -> None:
+    env = make_env(observation="extended")
+    env.reset(seed=0)
+    driver = GapAcceptingDriver.for_env(env)
+    assert driver.env is env
+    assert (driver.v_max, driver.beta, driver.dt) == (V_MAX, BETA, 1.0)
+    assert len(driver.zones) == len(PRESET_ZONES) == env.scenario.lanes
+    # PRESET_ZONES (the unbound driver's geometry) must match what the net really has.
+    for got, documented in zip(driver.zones, PRESET_ZONES, strict=True):
+        assert got == pytest.approx(documented, abs=0.06)
+    assert min(z[0] for z in driver.zones) == pytest.approx(0.0)  # zones are relative to the area's start
+
+
+# -------------------------------------------------------------------------------------- in real SUMO
+def test_privileged_cautious_driver_never_collides(cautious_episodes: dict) -> None:
+    assert len(cautious_episodes) == 10
+    for seed, ep in cautious_episodes.items():
+        assert not ep.collided, f"cautious driver collided on seed {seed}: {ep.final}"
+        assert len(ep.obs) == 30
+    assert sum(ep.succeeded for ep in cautious_episodes.values()) >= 7  # and it does get through
+    # It really waits for gaps sometimes: it is not always-go in disguise.
+    assert any(np.any(np.concatenate(ep.actions) < 1.0) for ep in cautious_episodes.values())
+
+
+def test_always_go_collides_on_some_of_the_same_seeds(always_go_episodes: dict) -> None:
+    same = [always_go_episodes[s] for s in range(10)]
+    assert 1 <= sum(ep.collided for ep in same) <= 9
+    assert any(ep.succeeded for ep in same)

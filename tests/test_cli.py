@@ -1,0 +1,99 @@
+"""The ``robustdrive`` command, as a user runs it (subprocesses) and in-process for the cheap error paths."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from robustdrive import __version__
+from robustdrive.cli import build_parser, main
+
+
+def robustdrive_cmd() -> list[str]:
+    script = Path(sys.executable).with_name("robustdrive")
+    if script.is_file():
+        return [str(script)]
+    found = shutil.which("robustdrive")
+    return [found] if found else [sys.executable, "-m", "robustdrive.cli"]
+
+
+def run_cli(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
+    # The child inherits ROBUSTDRIVE_CACHE (the session's private cache) from os.environ.
+    return subprocess.run([*robustdrive_cmd(), *args], cwd=cwd, capture_output=True, text=True, timeout=120)
+
+
+# ----------------------------------------------------------------------------------------- subprocess
+def test_env_check_passes(tmp_path: Path) -> None:
+    proc = run_cli("env-check", "--episodes", "2", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert "env-check passed" in proc.stdout
+    assert "always-go" in proc.stdout and "cautious" in proc.stdout
+    assert f"robustdrive {__version__}" in proc.stdout
+    assert os.environ["ROBUSTDRIVE_CACHE"] in proc.stdout  # it used the test's cache, not ~/.cache
+
+
+def test_env_check_with_unknown_scenario_fails_in_one_line(tmp_path: Path) -> None:
+    proc = run_cli("env-check", "--scenario", "nope", cwd=tmp_path)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1, proc.stderr
+    assert lines[0].startswith("robustdrive: error: unknown scenario 'nope'")
+    assert "Traceback" not in proc.stderr
+    assert "env-check passed" not in proc.stdout
+
+
+def test_drive_writes_json_metrics(tmp_path: Path) -> None:
+    proc = run_cli("drive", "--driver", "always-go", "--episodes", "2", "--json", "out.json", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert "always-go" in proc.stdout and "SR" in proc.stdout
+    result = json.loads((tmp_path / "out.json").read_text())
+    assert (result["driver"], result["episodes"], result["seed"], result["scenario"]) == (
+        "always-go", 2, 0, "default",
+    )  # fmt: skip
+    metrics = result["metrics"]
+    assert set(metrics) == {"SR", "CR", "timeout", "AS", "AR"}
+    for est in metrics.values():
+        assert est["n"] == 2
+        assert est["low"] <= est["value"] <= est["high"]
+    assert metrics["SR"]["value"] + metrics["CR"]["value"] + metrics["timeout"]["value"] == pytest.approx(1.0)
+    assert 0.0 < metrics["AS"]["value"] <= 15.0
+
+
+# ----------------------------------------------------------------------------------------- in-process
+def test_version(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as exc:
+        main(["--version"])
+    assert exc.value.code == 0
+    assert capsys.readouterr().out.strip() == f"robustdrive {__version__}"
+
+
+def test_invalid_arrival_probability_is_a_one_line_error(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["drive", "--driver", "always-go", "--p", "1.5", "--episodes", "1"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["robustdrive: error: invalid scenario config: arrival_probability must be in [0, 1]"]
+
+
+def test_broken_yaml_scenario_is_a_one_line_error(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    path = tmp_path / "broken.yaml"
+    path.write_text("arrival_probability: {0.5\n")
+    assert main(["env-check", "--scenario", str(path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "not valid YAML" in err[0]
+
+
+def test_parser_refuses_unknown_driver_and_backend(capsys: pytest.CaptureFixture[str]) -> None:
+    parser = build_parser()
+    for argv in (["drive", "--driver", "reckless"], ["env-check", "--backend", "carla"], []):
+        with pytest.raises(SystemExit) as exc:
+            parser.parse_args(argv)
+        assert exc.value.code == 2
+    args = parser.parse_args(["drive"])
+    assert (args.driver, args.episodes, args.seed, args.scenario, args.backend) == (
+        "cautious", 100, 0, "default", "libsumo",
+    )  # fmt: skip
