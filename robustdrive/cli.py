@@ -120,6 +120,86 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _env_for(victim_path: str, env: str | None, trust: bool) -> str:
+    """The env id to evaluate a checkpoint on: given, or the one whose observation size it expects."""
+    if env:
+        return env
+    from robustdrive.victims import inspect_sb3
+
+    try:
+        shape = inspect_sb3(victim_path)["observation_space"].shape
+    except ValueError:
+        if trust:
+            return "robustdrive/LeftTurn-v0"
+        raise
+    by_size = {(26,): "robustdrive/LeftTurn-v0", (33,): "robustdrive/LeftTurn-v1"}
+    if shape not in by_size:
+        raise ValueError(
+            f"{victim_path} expects observations of shape {shape}; no LeftTurn env has it, pass --env"
+        )
+    return by_size[shape]
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    """Clean evaluation of a victim checkpoint."""
+    from tqdm import tqdm
+
+    from robustdrive.evaluation import episode_metrics
+    from robustdrive.evaluation.parallel import evaluate_checkpoint
+    from robustdrive.io import atomic_write_text
+
+    if not Path(args.victim).is_file():
+        raise FileNotFoundError(f"victim checkpoint {args.victim!r} does not exist; pass a model .zip")
+    env_id = _env_for(args.victim, args.env, args.trust_checkpoint)
+    with tqdm(total=args.episodes, desc="episodes", unit="ep", disable=None) as bar:
+        records = evaluate_checkpoint(
+            args.victim, env_id, args.episodes, seed=args.seed, workers=args.workers,
+            env_kwargs={"scenario": args.scenario}, trust=args.trust_checkpoint, on_chunk=bar.update,
+        )  # fmt: skip
+    metrics = episode_metrics(records)
+    n = len(records)
+    print(
+        f"{args.victim} on {env_id} ({args.scenario}), {n} episodes, seeds {args.seed}..{args.seed + n - 1}:"
+    )
+    for key, est in metrics.items():
+        print(f"  {key:>7} {est.value:8.3f}  95% CI [{est.low:.3f}, {est.high:.3f}]  sd {est.std:.3f}")
+    if args.json:
+        result = {
+            "victim": args.victim, "env": env_id, "scenario": args.scenario, "episodes": n, "seed": args.seed,
+            "metrics": {k: v.to_dict() for k, v in metrics.items()},
+            "records": [r.to_dict() for r in records],
+        }  # fmt: skip
+        atomic_write_text(Path(args.json), json.dumps(result, indent=2))
+    return 0
+
+
+def cmd_train_victim(args: argparse.Namespace) -> int:
+    """Train one victim into a run folder."""
+    import logging
+
+    from robustdrive.training import load_victim_config, train_victim
+
+    logging.basicConfig(level=logging.INFO, format="%(message)s")
+    config = load_victim_config(
+        args.algo, args.config, seed=args.seed, timesteps=args.timesteps, env=args.env, scenario=args.scenario
+    )
+    print(
+        f"training {config.algo} on {config.env} ({config.scenario}) for {config.timesteps} steps, "
+        f"seed {config.seed}"
+    )
+    run = train_victim(config, Path(args.out))
+    result = json.loads((run / "metrics.json").read_text())
+    m = result["metrics"]
+    print(
+        f"clean evaluation over {result['episodes']} seeded episodes: SR {m['SR']['value']:.2f} "
+        f"[{m['SR']['low']:.2f}, {m['SR']['high']:.2f}]  CR {m['CR']['value']:.2f}  "
+        f"AS {m['AS']['value']:.1f} m/s  "
+        f"(training {result['train_seconds']:.0f} s)"
+    )
+    print(f"run folder: {run}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of every subcommand."""
     parser = argparse.ArgumentParser(prog="robustdrive", description=__doc__)
@@ -140,6 +220,33 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", help="also write the result as JSON here")
     p.set_defaults(func=cmd_drive)
+
+    p = sub.add_parser("train-victim", help="train a PPO/SAC/TD3 victim into a run folder")
+    p.add_argument("--algo", required=True, choices=["ppo", "sac", "td3"])
+    p.add_argument("--config", help="victim YAML (default: the packaged configs/victims/<algo>.yaml)")
+    p.add_argument("--seed", type=int, default=None)
+    p.add_argument("--timesteps", type=int, default=None)
+    p.add_argument("--env", default=None, choices=["robustdrive/LeftTurn-v0", "robustdrive/LeftTurn-v1"])
+    p.add_argument("--scenario", default=None, help="preset or YAML (default: the config's, else 'default')")
+    p.add_argument("--out", default="runs/victims", help="parent folder of the run folder")
+    p.set_defaults(func=cmd_train_victim)
+
+    p = sub.add_parser("evaluate", help="clean SR/CR/AS/AR of a victim checkpoint, with confidence intervals")
+    p.add_argument("--victim", required=True, help="a stable-baselines3 .zip")
+    p.add_argument(
+        "--env", default=None, help="env id (default: inferred from the checkpoint's observation size)"
+    )
+    p.add_argument("--scenario", default="default")
+    p.add_argument("--episodes", type=int, default=100)
+    p.add_argument("--seed", type=int, default=0, help="first episode seed")
+    p.add_argument("--workers", type=int, default=1, help="parallel processes (one SUMO each)")
+    p.add_argument("--json", help="write metrics and per-episode records here")
+    p.add_argument(
+        "--trust-checkpoint",
+        action="store_true",
+        help="allow unpickling a checkpoint that cannot be loaded safely (runs code from the file)",
+    )
+    p.set_defaults(func=cmd_evaluate)
 
     p = sub.add_parser("calibrate", help="calibration table of the presets (resumes an interrupted run)")
     p.add_argument("--presets", nargs="+", default=["default", "yield"])

@@ -4,10 +4,13 @@ from __future__ import annotations
 
 from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass
-from typing import Any, Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 import gymnasium as gym
 import numpy as np
+
+if TYPE_CHECKING:
+    from stable_baselines3.common.vec_env import VecEnv
 
 
 @runtime_checkable
@@ -37,27 +40,44 @@ class EpisodeRecord:
         return asdict(self)
 
 
-def run_episode(env: gym.Env[Any, Any], policy: Policy, seed: int) -> EpisodeRecord:
-    """Drive one episode from ``reset(seed=seed)`` to its end."""
-    obs, info = env.reset(seed=seed)
-    total, speeds, steps = 0.0, [], 0
-    while True:
-        obs, reward, terminated, truncated, info = env.step(policy.act(obs))
-        total += float(reward)
-        speeds.append(float(info["speed"]))
-        steps += 1
-        if terminated or truncated:
-            break
+def _record(seed: int, rewards: list[float], speeds: list[float], info: dict[str, Any]) -> EpisodeRecord:
     return EpisodeRecord(
         seed=seed,
-        episode_return=total,
-        steps=steps,
+        episode_return=float(sum(rewards)),
+        steps=len(rewards),
         collision=bool(info["collision"]),
         success=bool(info["success"]),
         mean_speed=float(np.mean(speeds)),
         collision_source=info.get("collision_source"),
         sumo_seed=int(info.get("sumo_seed", -1)),
     )
+
+
+def run_episode(env: gym.Env[Any, Any], policy: Policy, seed: int) -> EpisodeRecord:
+    """Drive one episode from ``reset(seed=seed)`` to its end."""
+    obs, info = env.reset(seed=seed)
+    rewards: list[float] = []
+    speeds: list[float] = []
+    while True:
+        obs, reward, terminated, truncated, info = env.step(policy.act(obs))
+        rewards.append(float(reward))
+        speeds.append(float(info["speed"]))
+        if terminated or truncated:
+            return _record(seed, rewards, speeds, info)
+
+
+def run_episode_vec(vec_env: VecEnv, policy: Policy, seed: int) -> EpisodeRecord:
+    """The same through a one-env SB3 ``VecEnv`` (e.g. SUMO in a subprocess while training here)."""
+    vec_env.seed(seed)
+    obs = vec_env.reset()
+    rewards: list[float] = []
+    speeds: list[float] = []
+    while True:
+        obs, reward, done, infos = vec_env.step(policy.act(np.asarray(obs)))
+        rewards.append(float(reward[0]))
+        speeds.append(float(infos[0]["speed"]))
+        if done[0]:
+            return _record(seed, rewards, speeds, infos[0])
 
 
 def rollout(

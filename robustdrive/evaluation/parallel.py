@@ -1,0 +1,63 @@
+"""Seeded evaluation of a victim checkpoint over several processes (one SUMO each)."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from multiprocessing import get_context
+from typing import Any
+
+from robustdrive.evaluation.rollout import EpisodeRecord, rollout
+
+
+def _evaluate_chunk(
+    victim_path: str, trust: bool, env_id: str, env_kwargs: dict[str, Any], seeds: range
+) -> list[EpisodeRecord]:
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    import gymnasium as gym
+    import torch
+
+    import robustdrive  # noqa: F401  (registers the env ids in this worker)
+    from robustdrive.victims import check_spaces, load_victim
+
+    torch.set_num_threads(1)
+    victim = load_victim(victim_path, trust=trust)
+    env = gym.make(env_id, **env_kwargs)
+    try:
+        check_spaces(victim, env, victim_path)
+        return rollout(env, victim, len(seeds), seed=seeds.start)
+    finally:
+        env.close()
+
+
+def evaluate_checkpoint(
+    victim_path: str,
+    env_id: str,
+    episodes: int,
+    seed: int = 0,
+    workers: int = 1,
+    env_kwargs: dict[str, Any] | None = None,
+    trust: bool = False,
+    on_chunk: Callable[[int], None] | None = None,
+) -> list[EpisodeRecord]:
+    """Episodes with seeds ``seed .. seed + episodes - 1``, split into contiguous chunks over workers."""
+    kwargs = dict(env_kwargs or {})
+    workers = max(1, min(workers, episodes))
+    if workers == 1:
+        records = _evaluate_chunk(victim_path, trust, env_id, kwargs, range(seed, seed + episodes))
+        if on_chunk:
+            on_chunk(len(records))
+        return records
+    size = -(-episodes // (workers * 4))  # a few chunks per worker, for progress
+    chunks = [range(s, min(s + size, seed + episodes)) for s in range(seed, seed + episodes, size)]
+    out: dict[int, list[EpisodeRecord]] = {}
+    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("forkserver")) as pool:
+        futures = {
+            pool.submit(_evaluate_chunk, victim_path, trust, env_id, kwargs, c): c.start for c in chunks
+        }
+        for fut in as_completed(futures):
+            out[futures[fut]] = fut.result()
+            if on_chunk:
+                on_chunk(len(out[futures[fut]]))
+    return [r for start in sorted(out) for r in out[start]]

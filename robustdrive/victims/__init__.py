@@ -1,0 +1,67 @@
+"""Victims: driving policies under attack, behind one small protocol.
+
+A victim is anything with a deterministic ``act(obs) -> action`` and a differentiable
+``action_tensor(obs_tensor) -> action_tensor`` that gradient-based perturbation generators use.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Protocol, runtime_checkable
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+from robustdrive.victims.sb3 import SB3Victim, UnsafeCheckpointError, inspect_sb3, load_sb3
+
+
+@runtime_checkable
+class Victim(Protocol):
+    """A driving policy that can be attacked."""
+
+    observation_space: gym.spaces.Box
+    action_space: gym.spaces.Box
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """The deterministic action (clipped to the action space) for an observation or a batch."""
+        ...
+
+    def action_tensor(self, obs: torch.Tensor) -> torch.Tensor:
+        """The deterministic action as a differentiable function of a batch of observations."""
+        ...
+
+
+def load_victim(spec: str | Path, trust: bool = False) -> Victim:
+    """A victim from a checkpoint path (an SB3 PPO/SAC/TD3 ``.zip``)."""
+    path = Path(spec)
+    if not path.is_file():
+        raise FileNotFoundError(f"victim checkpoint {str(spec)!r} does not exist; pass a model .zip")
+    return load_sb3(path, trust=trust)
+
+
+def check_spaces(victim: Victim, env: gym.Env[Any, Any], name: str = "the victim") -> None:
+    """Refuse a victim whose spaces do not match the env's, naming both shapes."""
+    pairs = (("observation", victim.observation_space, env.observation_space),
+             ("action", victim.action_space, env.action_space))  # fmt: skip
+    for what, theirs, ours in pairs:
+        if theirs.shape != ours.shape:
+            hint = (
+                " (LeftTurn-v0 has 26 features, LeftTurn-v1 33: pick the matching --env)"
+                if what == "observation"
+                else ""
+            )
+            raise ValueError(
+                f"{name} expects {what}s of shape {theirs.shape} but the env gives {ours.shape}{hint}"
+            )
+
+
+__all__ = [
+    "SB3Victim",
+    "UnsafeCheckpointError",
+    "Victim",
+    "check_spaces",
+    "inspect_sb3",
+    "load_sb3",
+    "load_victim",
+]

@@ -1,0 +1,201 @@
+"""stable-baselines3 checkpoints as victims, loaded without running code from the file.
+
+An SB3 ``.zip`` holds a JSON ``data`` file (hyper-parameters, spaces and policy class, each non-JSON
+object as a cloudpickle blob beside a readable summary) and ``policy.pth`` (the weights). Unpickling
+the blobs can run arbitrary code, so :func:`load_sb3` rebuilds the policy from the readable parts only
+(an allow-listed policy class, plain policy kwargs, Box spaces from their bounds) and reads the weights
+with ``torch.load(weights_only=True)``. A checkpoint that cannot be rebuilt that way is refused unless
+the caller passes ``trust=True``, which falls back to SB3's own (pickle-based) loader.
+"""
+
+from __future__ import annotations
+
+import ast
+import io
+import json
+import pickle
+import re
+import zipfile
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+from torch import nn
+
+#: (policy module, class) → algorithm, for the policies a victim can be rebuilt from.
+POLICIES: dict[tuple[str, str], str] = {
+    ("stable_baselines3.common.policies", "ActorCriticPolicy"): "ppo",
+    ("stable_baselines3.sac.policies", "SACPolicy"): "sac",
+    ("stable_baselines3.td3.policies", "TD3Policy"): "td3",
+}
+#: Policy kwargs that only shape the networks, safe to rebuild from their readable form.
+SAFE_KWARGS = {
+    "net_arch", "activation_fn", "log_std_init", "ortho_init", "squash_output", "use_sde", "full_std",
+    "use_expln", "clip_mean", "n_critics", "share_features_extractor", "normalize_images",
+    "optimizer_class", "optimizer_kwargs",
+}  # fmt: skip
+#: Kwargs read but not needed to run the policy (it is never trained after a safe load).
+_IGNORED_KWARGS = {"optimizer_class", "optimizer_kwargs"}
+ACTIVATIONS: dict[str, type[nn.Module]] = {
+    name: getattr(nn, name) for name in ("ReLU", "Tanh", "ELU", "LeakyReLU", "GELU", "SiLU", "Sigmoid")
+}
+
+
+class UnsafeCheckpointError(ValueError):
+    """The checkpoint's architecture can only be rebuilt by unpickling it."""
+
+
+class SB3Victim:
+    """A deterministic SB3 policy with a differentiable action for gradient-based perturbations.
+
+    ``action_tensor`` is the action in the action space's units before clipping: the Gaussian mean
+    for PPO, the tanh-squashed mean for SAC and the actor's output for TD3 (both rescaled from [-1, 1]).
+    """
+
+    def __init__(self, policy: Any, algo: str, source: str = "") -> None:
+        self.policy = policy.eval()
+        self.algo = algo
+        self.source = source
+        self.observation_space: gym.spaces.Box = policy.observation_space
+        self.action_space: gym.spaces.Box = policy.action_space
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """The deterministic action for one observation or a batch, clipped to the action space."""
+        action, _ = self.policy.predict(np.asarray(obs, dtype=np.float32), deterministic=True)
+        return np.asarray(action, dtype=np.float32)
+
+    def action_tensor(self, obs: torch.Tensor) -> torch.Tensor:
+        """The deterministic action as a differentiable function of a batch of observations."""
+        if self.algo == "ppo":
+            features = self.policy.extract_features(obs, self.policy.pi_features_extractor)
+            latent_pi = self.policy.mlp_extractor.forward_actor(features)
+            return self.policy.action_net(latent_pi)
+        squashed = (
+            self.policy.actor(obs, deterministic=True) if self.algo == "sac" else self.policy.actor(obs)
+        )
+        low = torch.as_tensor(self.action_space.low, dtype=squashed.dtype)
+        high = torch.as_tensor(self.action_space.high, dtype=squashed.dtype)
+        return low + (squashed + 1.0) * 0.5 * (high - low)  # SAC/TD3 act in [-1, 1]; rescale as SB3 does
+
+    def __repr__(self) -> str:
+        return f"SB3Victim({self.algo}, obs {self.observation_space.shape}, from {self.source or '?'})"
+
+
+def _readable(value: Any) -> Any:
+    """A kwarg value from the readable part of SB3's JSON (strings hold Python literals or class reprs)."""
+    if isinstance(value, dict):
+        return {k: _readable(v) for k, v in value.items() if not k.startswith(":")}
+    if isinstance(value, str):
+        cls = re.fullmatch(r"<class '([\w.]+)'>", value)
+        if cls:
+            name = cls.group(1).rsplit(".", 1)[-1]
+            if cls.group(1).startswith("torch.nn.") and name in ACTIVATIONS:
+                return ACTIVATIONS[name]
+            raise UnsafeCheckpointError(f"class {cls.group(1)} is not on the allow-list")
+        try:
+            return ast.literal_eval(value)
+        except (ValueError, SyntaxError):
+            return value
+    return value
+
+
+def _box(data: dict[str, Any], what: str) -> gym.spaces.Box:
+    if "Box" not in str(data.get(":type:", "")):
+        raise UnsafeCheckpointError(f"its {what} space is not a Box")
+
+    def arr(key: str) -> np.ndarray:
+        text = str(data[key])
+        if "..." in text:
+            raise UnsafeCheckpointError(f"its {what} space bounds are summarised")
+        return np.array([float(x) for x in text.strip("[]").split()], dtype=np.float64)
+
+    shape = tuple(data["_shape"])
+    dtype = np.dtype(data.get("dtype", "float32"))
+    low, high = (arr(k).astype(dtype).reshape(shape) for k in ("low", "high"))
+    return gym.spaces.Box(low, high, shape=shape, dtype=dtype)
+
+
+def _policy_class(data: dict[str, Any]) -> tuple[str, str]:
+    module = str(data.get("__module__", ""))
+    init = re.match(r"<function (\w+)\.__init__", str(data.get("__init__", "")))
+    return module, init.group(1) if init else ""
+
+
+def inspect_sb3(path: str | Path) -> dict[str, Any]:
+    """The readable facts of an SB3 checkpoint: algorithm, policy class, kwargs, spaces (no unpickling)."""
+    try:
+        with zipfile.ZipFile(path) as zf:
+            data = json.loads(zf.read("data"))
+    except (OSError, zipfile.BadZipFile, KeyError, json.JSONDecodeError) as exc:
+        raise ValueError(f"{path} is not a stable-baselines3 checkpoint ({exc}); pass a model .zip") from None
+    module, name = _policy_class(data.get("policy_class", {}))
+    algo = POLICIES.get((module, name))
+    if algo is None:
+        raise UnsafeCheckpointError(f"policy class {module}.{name} is not on the allow-list")
+    raw_kwargs = data.get("policy_kwargs", {}) or {}
+    kwargs = _readable(raw_kwargs)
+    unknown = sorted(set(kwargs) - SAFE_KWARGS)
+    if unknown:
+        raise UnsafeCheckpointError(f"policy kwargs {unknown} cannot be rebuilt without unpickling")
+    kwargs = {k: v for k, v in kwargs.items() if k not in _IGNORED_KWARGS}
+    return {
+        "algo": algo,
+        "policy_class": f"{module}.{name}",
+        "policy_kwargs": kwargs,
+        "observation_space": _box(data["observation_space"], "observation"),
+        "action_space": _box(data["action_space"], "action"),
+        "num_timesteps": data.get("num_timesteps"),
+    }
+
+
+def load_sb3(path: str | Path, trust: bool = False) -> SB3Victim:
+    """Load an SB3 PPO/SAC/TD3 checkpoint as a victim, safely unless ``trust`` is given."""
+    try:
+        info = inspect_sb3(path)
+    except UnsafeCheckpointError as exc:
+        if not trust:
+            raise UnsafeCheckpointError(
+                f"refusing {path}: {exc}; loading it would unpickle code from the file. "
+                "Pass --trust-checkpoint (trust=True) only for files you trust"
+            ) from None
+        return _load_trusted(path)
+    from stable_baselines3.common.utils import ConstantSchedule
+
+    policy_cls = _policy_classes()[info["algo"]]
+    policy = policy_cls(
+        info["observation_space"], info["action_space"], ConstantSchedule(0.0), **info["policy_kwargs"]
+    )
+    try:
+        with zipfile.ZipFile(path) as zf:
+            state = torch.load(io.BytesIO(zf.read("policy.pth")), map_location="cpu", weights_only=True)
+    except (KeyError, pickle.UnpicklingError, RuntimeError) as exc:
+        raise UnsafeCheckpointError(
+            f"refusing {path}: its policy.pth is not a plain tensor file ({str(exc).splitlines()[0]})"
+        ) from None
+    try:
+        policy.load_state_dict(state)
+    except RuntimeError as exc:
+        raise ValueError(f"{path}: weights do not fit the architecture in its data ({exc})") from None
+    return SB3Victim(policy, info["algo"], str(path))
+
+
+def _policy_classes() -> dict[str, Any]:
+    from stable_baselines3.common.policies import ActorCriticPolicy
+    from stable_baselines3.sac.policies import SACPolicy
+    from stable_baselines3.td3.policies import TD3Policy
+
+    return {"ppo": ActorCriticPolicy, "sac": SACPolicy, "td3": TD3Policy}
+
+
+def _load_trusted(path: str | Path) -> SB3Victim:
+    """SB3's own loader (unpickles the file): only behind the explicit trust flag."""
+    from stable_baselines3 import PPO, SAC, TD3
+
+    with zipfile.ZipFile(path) as zf:
+        module = json.loads(zf.read("data")).get("policy_class", {}).get("__module__", "")
+    algo = "sac" if ".sac." in module else "td3" if ".td3." in module else "ppo"
+    cls: Any = {"ppo": PPO, "sac": SAC, "td3": TD3}[algo]
+    model = cls.load(path, device="cpu")
+    return SB3Victim(model.policy, algo, str(path))

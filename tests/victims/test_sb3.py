@@ -1,0 +1,165 @@
+"""Victims from SB3 checkpoints: training a few hundred steps, safe loading, the protocol, space checks."""
+
+from __future__ import annotations
+
+import io
+import json
+import pickle
+import zipfile
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+from robustdrive.training import load_victim_config, train_victim
+from robustdrive.victims import SB3Victim, UnsafeCheckpointError, check_spaces, inspect_sb3, load_victim
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """One tiny run folder per algorithm (a few hundred steps, two evaluation episodes)."""
+    root = tmp_path_factory.mktemp("victims")
+    runs = {}
+    for algo, extra in (("ppo", {"n_steps": 64, "batch_size": 32, "n_epochs": 2}),
+                        ("sac", {"learning_starts": 50}), ("td3", {"learning_starts": 50})):  # fmt: skip
+        config = load_victim_config(algo, timesteps=128, curve_every=64, curve_episodes=1, eval_episodes=2)
+        config = type(config).from_dict({**config.__dict__, "hyperparams": {**config.hyperparams, **extra}})
+        runs[algo] = train_victim(config, root, command=f"test {algo}")
+    return runs
+
+
+@pytest.mark.parametrize("algo", ["ppo", "sac", "td3"])
+def test_train_writes_a_complete_run_folder(trained: dict[str, Path], algo: str) -> None:
+    run = trained[algo]
+    for name in ("config.yaml", "command.txt", "meta.json", "model.zip", "metrics.json", "curve.csv"):
+        assert (run / name).is_file(), name
+    assert any((run / "tb").rglob("events.out.tfevents.*"))
+    metrics = json.loads((run / "metrics.json").read_text())
+    assert metrics["episodes"] == 2 and set(metrics["metrics"]) >= {"SR", "CR", "AS", "AR"}
+    assert json.loads((run / "meta.json").read_text())["sumo"]
+    assert (run / "curve.csv").read_text().splitlines()[0].startswith("timesteps,SR,CR")
+
+
+@pytest.mark.parametrize("algo", ["ppo", "sac", "td3"])
+def test_safe_load_matches_sb3_and_exposes_a_differentiable_action(
+    trained: dict[str, Path], algo: str
+) -> None:
+    from stable_baselines3 import PPO, SAC, TD3
+
+    path = trained[algo] / "model.zip"
+    victim = load_victim(path)
+    assert isinstance(victim, SB3Victim) and victim.algo == algo
+    assert victim.observation_space.shape == (26,)
+    model: Any = {"ppo": PPO, "sac": SAC, "td3": TD3}[algo].load(path, device="cpu")
+    obs = np.random.default_rng(0).uniform(0, 1, (8, 26)).astype(np.float32)
+    np.testing.assert_allclose(victim.act(obs), model.predict(obs, deterministic=True)[0], atol=1e-6)
+
+    x = torch.tensor(obs, requires_grad=True)
+    action = victim.action_tensor(x)
+    np.testing.assert_allclose(np.clip(action.detach().numpy(), -1, 1), victim.act(obs), atol=1e-5)
+    action.sum().backward()
+    assert x.grad is not None and torch.count_nonzero(x.grad) > 0  # gradients reach the observation
+
+
+def test_space_mismatch_is_one_line_naming_both_shapes(trained: dict[str, Path]) -> None:
+    victim = load_victim(trained["ppo"] / "model.zip")
+    env = gym.make("robustdrive/LeftTurn-v1")
+    try:
+        with pytest.raises(ValueError, match=r"\(26,\).*\(33,\)") as err:
+            check_spaces(victim, env)
+        assert "\n" not in str(err.value)
+    finally:
+        env.close()
+
+
+def _rewrite(
+    src: Path, dst: Path, data_patch: dict[str, Any] | None = None, policy: bytes | None = None
+) -> Path:
+    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dst, "w") as zout:
+        for item in zin.namelist():
+            payload = zin.read(item)
+            if item == "data" and data_patch:
+                payload = json.dumps({**json.loads(payload), **data_patch}).encode()
+            if item == "policy.pth" and policy is not None:
+                payload = policy
+            zout.writestr(item, payload)
+    return dst
+
+
+class _Payload:
+    """Unpickling this writes a marker file: what a malicious checkpoint would do."""
+
+    def __init__(self, marker: Path) -> None:
+        self.marker = marker
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        return (Path.write_text, (self.marker, "pwned"))
+
+
+def test_a_checkpoint_whose_pickles_would_run_code_is_refused_without_running_it(
+    trained: dict[str, Path], tmp_path: Path
+) -> None:
+    import base64
+
+    marker = tmp_path / "marker"
+    blob = base64.b64encode(pickle.dumps(_Payload(marker))).decode()
+    evil_class = {":type:": "<class 'abc.ABCMeta'>", ":serialized:": blob, "__module__": "evil.policies",
+                  "__init__": "<function EvilPolicy.__init__ at 0x0>"}  # fmt: skip
+    path = _rewrite(trained["ppo"] / "model.zip", tmp_path / "evil.zip", {"policy_class": evil_class})
+    with pytest.raises(UnsafeCheckpointError, match=r"allow-list.*--trust-checkpoint"):
+        load_victim(path)
+    assert not marker.exists()
+
+    # Weights that are a pickle of code, not tensors, are refused by torch's weights-only loader.
+    buf = io.BytesIO()
+    torch.save({"w": _Payload(marker)}, buf)
+    path = _rewrite(trained["ppo"] / "model.zip", tmp_path / "evil2.zip", policy=buf.getvalue())
+    with pytest.raises(UnsafeCheckpointError, match="not a plain tensor file"):
+        load_victim(path)
+    assert not marker.exists()
+
+
+def test_unknown_policy_kwargs_need_the_trust_flag(trained: dict[str, Path], tmp_path: Path) -> None:
+    kwargs = {":type:": "<class 'dict'>", ":serialized:": "AAAA", "features_extractor_class": "<class 'x.Y'>"}
+    path = _rewrite(trained["sac"] / "model.zip", tmp_path / "odd.zip", {"policy_kwargs": kwargs})
+    with pytest.raises(UnsafeCheckpointError):
+        inspect_sb3(path)
+
+
+def test_not_a_checkpoint_is_a_clear_error(tmp_path: Path) -> None:
+    bad = tmp_path / "model.zip"
+    bad.write_text("not a zip")
+    with pytest.raises(ValueError, match="not a stable-baselines3 checkpoint"):
+        load_victim(bad)
+    with pytest.raises(FileNotFoundError, match="does not exist"):
+        load_victim(tmp_path / "missing.zip")
+
+
+def test_a_plain_sb3_checkpoint_trained_elsewhere_loads(tmp_path: Path) -> None:
+    """Any SB3 PPO with our spaces works as a victim, whatever its net_arch and activation."""
+    from stable_baselines3 import PPO
+    from torch import nn
+
+    from robustdrive.envs import observation
+
+    low, high = observation.bounds("paper", 3)
+
+    class Dummy(gym.Env[np.ndarray, np.ndarray]):
+        observation_space = gym.spaces.Box(low, high, dtype=np.float32)
+        action_space = gym.spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
+
+        def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> Any:
+            return self.observation_space.sample(), {}
+
+        def step(self, action: Any) -> Any:
+            return self.observation_space.sample(), 0.0, False, False, {}
+
+    model = PPO("MlpPolicy", Dummy(), policy_kwargs={"net_arch": {"pi": [16], "vf": [8]},
+                "activation_fn": nn.Tanh, "log_std_init": -1.0}, n_steps=32, batch_size=16)  # fmt: skip
+    model.save(tmp_path / "elsewhere.zip")
+    victim = load_victim(tmp_path / "elsewhere.zip")
+    obs = np.asarray([Dummy.observation_space.sample() for _ in range(4)])
+    np.testing.assert_allclose(victim.act(obs), model.predict(obs, deterministic=True)[0], atol=1e-6)
