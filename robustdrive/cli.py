@@ -144,13 +144,17 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     """Clean evaluation of a victim checkpoint."""
     from tqdm import tqdm
 
+    from robustdrive import zoo
     from robustdrive.evaluation import episode_metrics
     from robustdrive.evaluation.parallel import evaluate_checkpoint
     from robustdrive.io import atomic_write_text
 
-    if not Path(args.victim).is_file():
-        raise FileNotFoundError(f"victim checkpoint {args.victim!r} does not exist; pass a model .zip")
-    env_id = _env_for(args.victim, args.env, args.trust_checkpoint)
+    path = str(zoo.resolve(args.victim)) if args.victim.startswith(zoo.PREFIX) else args.victim
+    if not Path(path).is_file():
+        raise FileNotFoundError(
+            f"victim checkpoint {args.victim!r} does not exist; pass a model .zip or zoo:NAME"
+        )
+    env_id = _env_for(path, args.env, args.trust_checkpoint)
     with tqdm(total=args.episodes, desc="episodes", unit="ep", disable=None) as bar:
         records = evaluate_checkpoint(
             args.victim, env_id, args.episodes, seed=args.seed, workers=args.workers,
@@ -200,6 +204,29 @@ def cmd_train_victim(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_zoo(args: argparse.Namespace) -> int:
+    """List the shipped zoo victims, or (re)build them from their recorded settings."""
+    import logging
+
+    from robustdrive import zoo
+
+    if args.zoo_command == "build":
+        logging.basicConfig(level=logging.INFO, format="%(message)s")
+        built = zoo.build(args.only, Path(args.runs))
+        print(f"built {', '.join(built)} into {zoo.zoo_dir()}")
+        return 0
+    for name, entry in zoo.entries().items():
+        if name in zoo.available():
+            clean = zoo.metadata(name)["clean"]
+            sr = clean["metrics"]["SR"]
+            status = (f"SR {sr['value']:.2f} [{sr['low']:.2f}, {sr['high']:.2f}] over {clean['episodes']} "
+                      f"episodes ({clean['scenario']})")  # fmt: skip
+        else:
+            status = "not built (robustdrive zoo build --only " + name + ")"
+        print(f"zoo:{name:<12} {entry['algo']:>4} {entry['env']:<24} {status}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of every subcommand."""
     parser = argparse.ArgumentParser(prog="robustdrive", description=__doc__)
@@ -232,7 +259,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_train_victim)
 
     p = sub.add_parser("evaluate", help="clean SR/CR/AS/AR of a victim checkpoint, with confidence intervals")
-    p.add_argument("--victim", required=True, help="a stable-baselines3 .zip")
+    p.add_argument(
+        "--victim", required=True, help="a stable-baselines3 .zip, or zoo:NAME (robustdrive zoo list)"
+    )
     p.add_argument(
         "--env", default=None, help="env id (default: inferred from the checkpoint's observation size)"
     )
@@ -247,6 +276,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="allow unpickling a checkpoint that cannot be loaded safely (runs code from the file)",
     )
     p.set_defaults(func=cmd_evaluate)
+
+    p = sub.add_parser("zoo", help="the shipped victim zoo: list, or build from recorded settings")
+    zsub = p.add_subparsers(dest="zoo_command")
+    zsub.add_parser("list", help="the zoo victims and their clean success rates")
+    zb = zsub.add_parser("build", help="train zoo victims and copy them into the package")
+    zb.add_argument("--only", nargs="+", help="entry names (default: all)")
+    zb.add_argument("--runs", default="runs/zoo", help="where the training run folders go")
+    p.set_defaults(func=cmd_zoo, zoo_command="list")
 
     p = sub.add_parser("calibrate", help="calibration table of the presets (resumes an interrupted run)")
     p.add_argument("--presets", nargs="+", default=["default", "yield"])

@@ -33,8 +33,10 @@ class Victim(Protocol):
 
 
 def load_victim(spec: str | Path, trust: bool = False) -> Victim:
-    """A victim from a checkpoint path (an SB3 PPO/SAC/TD3 ``.zip``)."""
-    path = Path(spec)
+    """A victim from ``zoo:NAME`` or a checkpoint path (an SB3 PPO/SAC/TD3 ``.zip``)."""
+    from robustdrive import zoo
+
+    path = zoo.resolve(str(spec)) if str(spec).startswith(zoo.PREFIX) else Path(spec)
     if not path.is_file():
         raise FileNotFoundError(f"victim checkpoint {str(spec)!r} does not exist; pass a model .zip")
     return load_sb3(path, trust=trust)
