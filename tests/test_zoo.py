@@ -1,0 +1,35 @@
+"""Every zoo victim ships, loads safely, and reproduces the clean success rate in its metadata."""
+
+from __future__ import annotations
+
+import pytest
+
+from robustdrive import zoo
+from robustdrive.evaluation import episode_metrics
+from robustdrive.evaluation.parallel import evaluate_checkpoint
+from robustdrive.victims import SB3Victim, load_victim
+
+
+def test_every_zoo_entry_ships_a_checkpoint_and_metadata() -> None:
+    assert set(zoo.entries()) <= set(zoo.available()), "run `robustdrive zoo build` for the missing ones"
+    for name in zoo.available():
+        meta = zoo.metadata(name)
+        assert meta["clean"]["episodes"] == 100 and meta["config"]["algo"] == zoo.entries()[name]["algo"]
+
+
+@pytest.mark.parametrize("name", sorted(zoo.entries()))
+def test_zoo_victim_reaches_its_recorded_success_rate(name: str) -> None:
+    meta = zoo.metadata(name)
+    victim = load_victim(f"zoo:{name}")
+    assert isinstance(victim, SB3Victim)
+    clean = meta["clean"]
+    records = evaluate_checkpoint(f"zoo:{name}", clean["env"], 100, seed=clean["seeds"][0], workers=2,
+                                  env_kwargs={"scenario": clean["scenario"]})  # fmt: skip
+    sr = episode_metrics(records)["SR"].value
+    recorded = clean["metrics"]["SR"]
+    assert recorded["low"] <= sr <= recorded["high"], (sr, recorded)
+
+
+def test_unknown_zoo_name_lists_the_available_ones() -> None:
+    with pytest.raises(ValueError, match="available"):
+        load_victim("zoo:no-such-victim")
