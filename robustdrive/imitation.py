@@ -42,6 +42,9 @@ class DaggerConfig:
     batch_size: int = 256
     #: Adam learning rate.
     learning_rate: float = 1e-3
+    #: Loss weight of states where the expert does not floor the throttle: they are rare (≈ 16%) yet
+    #: decide whether the clone yields.
+    brake_weight: float = 1.0
     #: Episodes of the quick check after every round (seeds outside the evaluation range).
     check_episodes: int = 20
     #: First seed of the imitation episodes (kept apart from evaluation seeds 0..99).
@@ -79,7 +82,8 @@ def fit(
         total = 0.0
         for start in range(0, len(x), config.batch_size):
             idx = torch.as_tensor(order[start : start + config.batch_size])
-            loss = torch.nn.functional.mse_loss(deterministic_action(policy, x[idx]), y[idx])
+            weight = torch.where(y[idx] < 0.99, config.brake_weight, 1.0)
+            loss = (weight * (deterministic_action(policy, x[idx]) - y[idx]) ** 2).sum() / weight.sum()
             opt.zero_grad()
             loss.backward()
             opt.step()
