@@ -1,7 +1,9 @@
 """The paper's metrics (Section V.E) as pure functions of episode records, each with its uncertainty.
 
 Every estimate carries the number of episodes it rests on and a 95% confidence interval: Wilson's
-interval for rates (SR, CR), Student's t interval for means (AS, AR).
+interval for rates (SR, CR) and a percentile bootstrap for means (AS, AR), which does not assume the
+returns are normal (they are bimodal: collisions end episodes early). The bootstrap is seeded, so a
+report is repeatable. ``sample_mean`` gives Student's t interval where that is wanted.
 """
 
 from __future__ import annotations
@@ -65,12 +67,25 @@ def sample_mean(values: Sequence[float]) -> Estimate:
     return Estimate(mean, std, mean - half, mean + half, n)
 
 
+def bootstrap_mean(values: Sequence[float], resamples: int = 2000, seed: int = 0) -> Estimate:
+    """A mean with the standard deviation and a seeded percentile-bootstrap 95% interval."""
+    arr = np.asarray(values, dtype=np.float64)
+    n = arr.size
+    if n == 0:
+        return Estimate(math.nan, math.nan, math.nan, math.nan, 0)
+    rng = np.random.default_rng(seed)
+    means = arr[rng.integers(0, n, size=(resamples, n))].mean(axis=1)
+    low, high = np.percentile(means, [2.5, 97.5])
+    std = float(arr.std(ddof=1)) if n > 1 else 0.0
+    return Estimate(float(arr.mean()), std, float(low), float(high), n)
+
+
 def episode_metrics(records: Sequence[EpisodeRecord]) -> dict[str, Estimate]:
     """SR, CR, timeout rate, AS (mean speed over all driven steps of an episode) and AR."""
     return {
         "SR": proportion(r.success for r in records),
         "CR": proportion(r.collision for r in records),
         "timeout": proportion(not r.success and not r.collision for r in records),
-        "AS": sample_mean([r.mean_speed for r in records]),
-        "AR": sample_mean([r.episode_return for r in records]),
+        "AS": bootstrap_mean([r.mean_speed for r in records]),
+        "AR": bootstrap_mean([r.episode_return for r in records]),
     }

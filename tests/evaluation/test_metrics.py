@@ -112,6 +112,25 @@ def test_episode_metrics_on_hand_made_records() -> None:
     assert (m["CR"].low, m["CR"].high) == (proportion([0, 0, 1, 0]).low, proportion([0, 0, 1, 0]).high)
 
 
+def test_bootstrap_mean_is_seeded_and_brackets_the_mean() -> None:
+    from robustdrive.evaluation import bootstrap_mean
+
+    values = [0.0] * 10 + [10.0] * 30  # bimodal, like returns with collisions
+    a, b = bootstrap_mean(values), bootstrap_mean(values)
+    assert a == b and a.value == pytest.approx(7.5) and a.n == 40
+    assert a.low < 7.5 < a.high and a.high - a.low < 3.0
+    assert bootstrap_mean([4.0] * 5).low == bootstrap_mean([4.0] * 5).high == 4.0
+    assert bootstrap_mean([]).n == 0
+
+
+def test_episode_metrics_use_the_bootstrap_for_means() -> None:
+    from robustdrive.evaluation import bootstrap_mean
+
+    records = [record(i, ret=float(i), speed=float(i)) for i in range(10)]
+    m = episode_metrics(records)
+    assert (m["AR"].low, m["AR"].high) == (bootstrap_mean(range(10)).low, bootstrap_mean(range(10)).high)
+
+
 def test_record_to_dict() -> None:
     r = record(4, ret=1.5, collision=True)
     assert r.to_dict()["collision_source"] == "sumo"
