@@ -13,7 +13,7 @@ from robustdrive.envs import EnvConfig, LeftTurnEnv, ScenarioConfig, register_en
 __version__ = "0.1.0"
 
 register_envs()
-# gymnasium reads -v0 beside -v1 as an outdated version; here they are two observations of one scenario.
-warnings.filterwarnings("ignore", message=r".*robustdrive/LeftTurn-v0 is out of date")
+# gymnasium reads -v0/-v1 beside -v2 as outdated versions; here they are observations of one scenario.
+warnings.filterwarnings("ignore", message=r".*robustdrive/LeftTurn-v[01] is out of date")
 
 __all__ = ["EnvConfig", "LeftTurnEnv", "ScenarioConfig", "__version__"]

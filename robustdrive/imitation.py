@@ -49,6 +49,9 @@ class DaggerConfig:
     check_episodes: int = 20
     #: First seed of the imitation episodes (kept apart from evaluation seeds 0..99).
     seed: int = 200_000
+    #: Label with the privileged driver (sees every car) or with the same driver reading only the
+    #: observation, whose actions are a function of what the clone sees and so can be imitated exactly.
+    privileged: bool = True
 
 
 def deterministic_action(policy: Any, obs: torch.Tensor) -> torch.Tensor:
@@ -103,6 +106,8 @@ def dagger(
     rng = np.random.default_rng(config.seed)
     env.reset(seed=config.seed)  # starts SUMO so the expert can read the junction geometry
     expert = GapAcceptingDriver.for_env(env)
+    if not config.privileged:
+        expert.env = None
     learner = _Learner(policy)
     xs: list[np.ndarray] = []
     ys: list[np.ndarray] = []

@@ -19,7 +19,7 @@ def pytest_configure(config: pytest.Config) -> None:
     # gymnasium reads LeftTurn-v0 and LeftTurn-v1 as two versions of one env and calls v0 "out of date"
     # on every make; the two ids are two observations, not versions, so the warning is noise here.
     config.addinivalue_line(
-        "filterwarnings", r"ignore:.*robustdrive/LeftTurn-v0 is out of date:DeprecationWarning"
+        "filterwarnings", r"ignore:.*robustdrive/LeftTurn-v[01] is out of date:DeprecationWarning"
     )
 
 

@@ -9,7 +9,11 @@ from robustdrive.envs.scenario import PRESETS, ScenarioConfig, VehicleType, load
 from robustdrive.envs.sumo import SumoError, SumoNotFoundError
 from robustdrive.envs.vec_env import make_vec_env
 
-ENV_IDS = {"robustdrive/LeftTurn-v0": "paper", "robustdrive/LeftTurn-v1": "extended"}
+ENV_IDS = {
+    "robustdrive/LeftTurn-v0": "paper",
+    "robustdrive/LeftTurn-v1": "extended",
+    "robustdrive/LeftTurn-v2": "extended2",
+}
 
 
 def register_envs() -> None:

@@ -86,6 +86,8 @@ class GapAcceptingDriver:
         self.car_length = car_length
         self.stop_buffer = stop_buffer
         self.env = env
+        #: Cars per lane the last observation showed (unbound driver only).
+        self._visible = 1
 
     @classmethod
     def for_env(cls, env: Any, **kwargs: float) -> GapAcceptingDriver:
@@ -129,8 +131,8 @@ class GapAcceptingDriver:
                 # The car covers the ego's stretch while -(lane_to + length) <= d <= -lane_from.
                 t_in = (car.distance + lane_from) / speed
                 t_out = (car.distance + lane_to + car.length) / speed
-                if self.env is None and t_in < t_leave:
-                    return False  # it may hide a follower: never go behind it
+                if self.env is None and len(cars) == self._visible and car is cars[-1] and t_in < t_leave:
+                    return False  # the last car shown may hide a follower: never go behind it
                 if t_in < t_leave and t_out > t_enter:
                     return False
         return True
@@ -138,11 +140,14 @@ class GapAcceptingDriver:
     def act(self, obs: np.ndarray) -> np.ndarray:
         """One decision from an extended observation."""
         obs = np.asarray(obs, dtype=np.float64).reshape(-1)
-        if obs.shape[0] != _EXT + 1 + 2 * len(self.zones):
+        lanes_n = len(self.zones)
+        per_car = (obs.shape[0] - _EXT - 1) / (2 * lanes_n)
+        if obs.shape[0] <= _EXT or per_car not in (1, 2):
             raise ValueError(
-                "GapAcceptingDriver needs the extended observation (robustdrive/LeftTurn-v1) with "
-                f"{_EXT + 1 + 2 * len(self.zones)} features, got {obs.shape[0]}"
+                "GapAcceptingDriver needs an extended observation (robustdrive/LeftTurn-v1 or -v2) with "
+                f"{_EXT + 1 + 2 * lanes_n} or {_EXT + 1 + 4 * lanes_n} features, got {obs.shape[0]}"
             )
+        cars = int(per_car)
         v = obs[0] * self.v_max
         to_conflict = obs[_EXT] * SENSOR_RANGE
         lanes: list[list[Approach]]
@@ -150,10 +155,16 @@ class GapAcceptingDriver:
             lanes = self.env.lane_approaches()
         else:
             lanes = []
-            for i in range(len(self.zones)):
-                d, tta = obs[_EXT + 1 + 2 * i] * SENSOR_RANGE, obs[_EXT + 2 + 2 * i] * 20.0
-                speed = d / tta if tta > 1e-6 and d > 0 else 0.1
-                lanes.append([] if d >= SENSOR_RANGE else [Approach(d, speed, self.car_length)])
+            for i in range(lanes_n):
+                seen = []
+                for j in range(cars):
+                    k = _EXT + 1 + 2 * (i * cars + j)
+                    d, tta = obs[k] * SENSOR_RANGE, obs[k + 1] * 20.0
+                    if d < SENSOR_RANGE:
+                        speed = d / tta if tta > 1e-6 and d > 0 else 0.1
+                        seen.append(Approach(d, speed, self.car_length))
+                lanes.append(seen)
+            self._visible = cars
         if to_conflict <= 0 or self.gap_ok(v, to_conflict, lanes):
             return np.ones(1, dtype=np.float32)
         # Largest acceleration after which the ego can still stop before the conflict area.

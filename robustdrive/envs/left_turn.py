@@ -59,7 +59,7 @@ class EnvConfig:
 
     #: Scenario preset name, YAML path, or config.
     scenario: str | ScenarioConfig = "default"
-    #: ``paper`` (26 features, LeftTurn-v0) or ``extended`` (33, LeftTurn-v1).
+    #: ``paper`` (26 features, LeftTurn-v0), ``extended`` (33, -v1) or ``extended2`` (39, -v2).
     observation: str = "paper"
     #: ``libsumo`` (in-process, fast) or ``traci`` (a SUMO server; can show ``sumo-gui``).
     backend: str = "libsumo"
@@ -350,9 +350,10 @@ class LeftTurnEnv(gym.Env[np.ndarray, np.ndarray]):
             if vid != EGO_ID
         ]
         feats = observation.paper_features(me, others, self.v_max)
-        if self.config.observation == "extended":
+        cars = observation.CARS_PER_LANE[self.config.observation]
+        if cars:
             s_ego = self._depart_pos + ego[tc.VAR_DISTANCE]
-            feats += observation.extended_features(self._entry_arc - s_ego, self._approaches())
+            feats += observation.extended_features(self._entry_arc - s_ego, self.lane_approaches(), cars)
         return np.asarray(feats, dtype=np.float32)
 
     def lane_approaches(self) -> list[list[Approach]]:
@@ -379,9 +380,6 @@ class LeftTurnEnv(gym.Env[np.ndarray, np.ndarray]):
         for cars in lanes:
             cars.sort(key=lambda a: a.distance)
         return lanes
-
-    def _approaches(self) -> list[Approach | None]:
-        return [cars[0] if cars else None for cars in self.lane_approaches()]
 
     # ------------------------------------------------------------------ SUMO plumbing
     def _sumo_args(self, seed: int) -> list[str]:

@@ -33,6 +33,11 @@ idx                   feature                                                   
 ====================  ===========================================================  ===============
 
 Lane i = 0 is the oncoming road's rightmost lane. An empty lane reads ``[1, 1]``.
+
+``extended2`` (``LeftTurn-v2``, 26 + 1 + 4·lanes floats, 39 on the presets) shows the nearest *two*
+cars of each lane (lane 0's two pairs first, then lane 1's, ...), each as above, ``[1, 1]`` where a lane
+has fewer. Reason: with one car a lane, a car that is passing hides the one behind it, so no policy
+that sees only the observation can tell whether it may go right behind the passing car.
 """
 
 from __future__ import annotations
@@ -42,7 +47,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-OBSERVATIONS = ("paper", "extended")
+OBSERVATIONS = ("paper", "extended", "extended2")
+#: Oncoming cars shown per lane by each observation.
+CARS_PER_LANE = {"paper": 0, "extended": 1, "extended2": 2}
 SECTORS = ("front", "rear", "left_front", "left_rear", "right_front", "right_rear")
 SENSOR_RANGE = 200.0
 EMPTY_SECTOR = (1.0, 0.0, 0.0, 0.0)
@@ -72,10 +79,13 @@ def feature_names(observation: str, lanes: int) -> list[str]:
     names = ["ego_speed", "ego_heading"]
     for s in SECTORS:
         names += [f"{s}_distance", f"{s}_bearing", f"{s}_speed", f"{s}_heading"]
-    if observation == "extended":
+    cars = CARS_PER_LANE[observation]
+    if cars:
         names.append("ego_to_conflict")
         for i in range(lanes):
-            names += [f"oncoming{i}_distance", f"oncoming{i}_tta"]
+            for j in range(cars):
+                tag = f"oncoming{i}" if j == 0 else f"oncoming{i}_next{j}"
+                names += [f"{tag}_distance", f"{tag}_tta"]
     return names
 
 
@@ -85,9 +95,10 @@ def bounds(observation: str, lanes: int) -> tuple[np.ndarray, np.ndarray]:
         raise ValueError(f"unknown observation {observation!r}; choose one of {OBSERVATIONS}")
     low = [0.0, 0.0] + [0.0, -1.0, 0.0, -1.0] * len(SECTORS)
     high = [1.0, 1.0] + [1.0, 1.0, 1.0, 1.0] * len(SECTORS)
-    if observation == "extended":
-        low += [-0.1] + [-0.05, 0.0] * lanes
-        high += [1.0] + [1.0, 1.0] * lanes
+    cars = CARS_PER_LANE[observation]
+    if cars:
+        low += [-0.1] + [-0.05, 0.0] * lanes * cars
+        high += [1.0] + [1.0, 1.0] * lanes * cars
     return np.asarray(low, dtype=np.float32), np.asarray(high, dtype=np.float32)
 
 
@@ -142,13 +153,15 @@ def paper_features(ego: VehicleState, others: list[VehicleState], v_max: float) 
     return feats
 
 
-def extended_features(to_conflict: float, approaches: list[Approach | None]) -> list[float]:
-    """The extra features of ``LeftTurn-v1`` (see the module docstring)."""
+def extended_features(to_conflict: float, lanes: list[list[Approach]], cars: int = 1) -> list[float]:
+    """The extra features of ``LeftTurn-v1`` (``cars`` = 1) and ``-v2`` (2): see the module docstring."""
     feats = [min(max(to_conflict, -20.0), SENSOR_RANGE) / SENSOR_RANGE]
-    for a in approaches:
-        if a is None:
-            feats += [1.0, 1.0]
-        else:
+    for approaching in lanes:
+        for j in range(cars):
+            if j >= len(approaching):
+                feats += [1.0, 1.0]
+                continue
+            a = approaching[j]
             feats += [
                 min(max(a.distance, -10.0), SENSOR_RANGE) / SENSOR_RANGE,
                 min(max(a.distance, 0.0) / max(a.speed, 0.1), 20.0) / 20.0,

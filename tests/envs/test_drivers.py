@@ -60,7 +60,7 @@ def test_random_driver_is_seeded_and_in_range() -> None:
 
 # ------------------------------------------------------------------------------- gap-accepting driver
 def test_unbound_gap_driver_refuses_the_paper_observation() -> None:
-    with pytest.raises(ValueError, match=r"extended observation .*33 features, got 26"):
+    with pytest.raises(ValueError, match=r"extended observation .*33 or 39 features, got 26"):
         GapAcceptingDriver().act(np.zeros(26, dtype=np.float32))
 
 

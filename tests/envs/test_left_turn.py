@@ -38,7 +38,11 @@ def assert_same_episode(a: Any, b: Any) -> None:
 # ---------------------------------------------------------------------------------------------- spaces
 @pytest.mark.parametrize(
     ("env_id", "kind", "dim"),
-    [("robustdrive/LeftTurn-v0", "paper", 26), ("robustdrive/LeftTurn-v1", "extended", 33)],
+    [
+        ("robustdrive/LeftTurn-v0", "paper", 26),
+        ("robustdrive/LeftTurn-v1", "extended", 33),
+        ("robustdrive/LeftTurn-v2", "extended2", 39),
+    ],
 )
 def test_registered_ids_make_envs_with_documented_spaces(env_id: str, kind: str, dim: int) -> None:
     assert env_id in gym.registry
@@ -295,7 +299,9 @@ def test_render_mode_human_asks_for_sumo_gui_through_traci() -> None:
 
 
 # ------------------------------------------------------------------------------------------- checkers
-@pytest.mark.parametrize("env_id", ["robustdrive/LeftTurn-v0", "robustdrive/LeftTurn-v1"])
+@pytest.mark.parametrize(
+    "env_id", ["robustdrive/LeftTurn-v0", "robustdrive/LeftTurn-v1", "robustdrive/LeftTurn-v2"]
+)
 def test_gymnasium_and_sb3_env_checkers_pass(env_id: str) -> None:
     from gymnasium.utils.env_checker import check_env as gym_check_env
     from stable_baselines3.common.env_checker import check_env as sb3_check_env
@@ -370,6 +376,33 @@ def test_broken_yaml_scenario_is_refused(tmp_path) -> None:
     path.write_text("name: broken\narrival_probability: [0.5\n")
     with pytest.raises(ValueError, match="not valid YAML"):
         LeftTurnEnv(scenario=str(path))
+
+
+def test_extended2_shows_the_two_nearest_cars_of_each_lane_and_extends_v1(make_env) -> None:
+    """v2's first car of every lane is v1's car; the second is the next one of the same lane, farther."""
+    from robustdrive.envs.drivers import GapAcceptingDriver
+
+    v1 = make_env(observation="extended")
+    obs, _ = v1.reset(seed=3)
+    driver = GapAcceptingDriver.for_env(v1)
+    seen, actions, done = [], [], False
+    while not done:
+        seen.append(obs)
+        actions.append(driver.act(obs))
+        obs, _, terminated, truncated, _ = v1.step(actions[-1])
+        done = terminated or truncated
+    v1.close()
+    v2 = make_env(observation="extended2")
+    obs, _ = v2.reset(seed=3)
+    saw_second = False
+    for o1, action in zip(seen, actions, strict=True):
+        np.testing.assert_array_equal(obs[:27], o1[:27])
+        pairs = obs[27:].reshape(3, 2, 2)  # lane, car, (distance, tta)
+        np.testing.assert_array_equal(pairs[:, 0, :].reshape(-1), o1[27:])
+        assert np.all(pairs[:, 1, 0] >= pairs[:, 0, 0])
+        saw_second |= bool(np.any(pairs[:, 1, 0] < 1.0))
+        obs, *_ = v2.step(action)
+    assert saw_second
 
 
 def test_config_object_and_overrides_combine(make_env) -> None:

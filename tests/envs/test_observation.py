@@ -97,11 +97,17 @@ def test_heading_feature_wraps_into_unit_interval() -> None:
 def test_extended_features_clip_and_encode_empty_lanes() -> None:
     feats = extended_features(
         to_conflict=-50.0,
-        approaches=[None, Approach(distance=40.0, speed=10.0), Approach(distance=-30.0, speed=0.0)],
+        lanes=[[], [Approach(distance=40.0, speed=10.0)], [Approach(distance=-30.0, speed=0.0)]],
     )
     assert feats[0] == pytest.approx(-0.1)  # clipped at -20 m
     assert feats[1:3] == [1.0, 1.0]  # empty lane
     assert feats[3:5] == pytest.approx([0.2, 4.0 / 20.0])  # 40 m, 4 s to arrival
     assert feats[5:7] == pytest.approx([-0.05, 0.0])  # past the crossing: clipped, no time left
-    slow = extended_features(500.0, [Approach(distance=150.0, speed=0.0)])
+    slow = extended_features(500.0, [[Approach(distance=150.0, speed=0.0)]])
     assert slow == pytest.approx([1.0, 0.75, 1.0])  # distance clipped at 200 m, tta at 20 s
+    two = extended_features(
+        10.0, [[Approach(30.0, 10.0), Approach(90.0, 10.0), Approach(150.0, 10.0)], []], cars=2
+    )
+    assert two == pytest.approx(
+        [0.05, 0.15, 0.15, 0.45, 0.45, 1.0, 1.0, 1.0, 1.0]
+    )  # a third car is not shown
