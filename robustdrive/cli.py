@@ -132,7 +132,10 @@ def _env_for(victim_path: str, env: str | None, trust: bool) -> str:
         if trust:
             return "robustdrive/LeftTurn-v0"
         raise
-    by_size = {(26,): "robustdrive/LeftTurn-v0", (33,): "robustdrive/LeftTurn-v1"}
+    from robustdrive.envs import ENV_IDS
+    from robustdrive.envs.observation import bounds
+
+    by_size = {bounds(obs, 3)[0].shape: env_id for env_id, obs in ENV_IDS.items()}
     if shape not in by_size:
         raise ValueError(
             f"{victim_path} expects observations of shape {shape}; no LeftTurn env has it, pass --env"
@@ -229,6 +232,8 @@ def cmd_zoo(args: argparse.Namespace) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of every subcommand."""
+    from robustdrive.envs import ENV_IDS
+
     parser = argparse.ArgumentParser(prog="robustdrive", description=__doc__)
     parser.add_argument("--version", action="version", version=f"robustdrive {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -253,7 +258,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--config", help="victim YAML (default: the packaged configs/victims/<algo>.yaml)")
     p.add_argument("--seed", type=int, default=None)
     p.add_argument("--timesteps", type=int, default=None)
-    p.add_argument("--env", default=None, choices=["robustdrive/LeftTurn-v0", "robustdrive/LeftTurn-v1"])
+    p.add_argument("--env", default=None, choices=sorted(ENV_IDS))
     p.add_argument("--scenario", default=None, help="preset or YAML (default: the config's, else 'default')")
     p.add_argument("--out", default="runs/victims", help="parent folder of the run folder")
     p.set_defaults(func=cmd_train_victim)
