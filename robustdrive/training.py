@@ -25,6 +25,7 @@ from typing import Any
 
 import yaml
 
+from robustdrive.config import check_keys
 from robustdrive.evaluation import episode_metrics
 from robustdrive.evaluation.rollout import run_episode_vec
 from robustdrive.io import atomic_write_text
@@ -69,10 +70,7 @@ class VictimConfig:
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> VictimConfig:
         """From plain data (YAML), failing loudly on unknown keys."""
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(data) - known)
-        if unknown:
-            raise ValueError(f"unknown victim config keys {unknown}; valid keys: {sorted(known)}")
+        check_keys(cls, data, "victim config")
         return cls(**data)
 
 

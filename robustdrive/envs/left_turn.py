@@ -27,6 +27,7 @@ from typing import Any, SupportsFloat
 import gymnasium as gym
 import numpy as np
 
+from robustdrive.config import check_keys
 from robustdrive.envs import geometry, observation, scenario, sumo
 from robustdrive.envs.observation import Approach, VehicleState
 from robustdrive.envs.scenario import (
@@ -97,10 +98,7 @@ class EnvConfig:
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> EnvConfig:
         """Build from plain data, failing loudly on unknown keys."""
-        known = {f.name for f in dataclasses.fields(cls) if f.init}
-        unknown = sorted(set(data) - known)
-        if unknown:
-            raise ValueError(f"unknown env config keys {unknown}; valid keys: {sorted(known)}")
+        check_keys(cls, data, "env config")
         return cls(**data)
 
 

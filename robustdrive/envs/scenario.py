@@ -29,6 +29,8 @@ from xml.sax.saxutils import quoteattr
 
 import yaml
 
+from robustdrive.config import check_keys
+
 log = logging.getLogger(__name__)
 
 #: Bump when the generated files change for the same config, so old caches are not reused.
@@ -134,10 +136,7 @@ class ScenarioConfig:
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> ScenarioConfig:
         """Build from plain data (YAML), failing loudly on unknown keys."""
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(data) - known)
-        if unknown:
-            raise ValueError(f"unknown scenario config keys {unknown}; valid keys: {sorted(known)}")
+        check_keys(cls, data, "scenario config")
         data = dict(data)
         if "background_types" in data:
             data["background_types"] = tuple(_vehicle_type(t) for t in data["background_types"])
@@ -162,10 +161,7 @@ class ScenarioConfig:
 def _vehicle_type(data: Any) -> VehicleType:
     if isinstance(data, VehicleType):
         return data
-    known = {f.name for f in dataclasses.fields(VehicleType)}
-    unknown = sorted(set(data) - known)
-    if unknown:
-        raise ValueError(f"unknown background vehicle type keys {unknown}; valid keys: {sorted(known)}")
+    check_keys(VehicleType, data, "background vehicle type")
     return VehicleType(**data)
 
 
