@@ -183,7 +183,6 @@ class LeftTurnEnv(gym.Env[np.ndarray, np.ndarray]):
         self._step = 0
         self._speed_cmd = 0.0
         self._dims: dict[str, tuple[float, float]] = {}
-        self._ego_path: _Path | None = None
         self._lane_paths: list[_Path] = []
         self._entry_arc = 0.0
         self._crossings: list[float] = []
@@ -536,7 +535,6 @@ class LeftTurnEnv(gym.Env[np.ndarray, np.ndarray]):
         """Conflict points of the ego's path with each oncoming lane, from the loaded net."""
         lanes = self.scenario.lanes
         ego_path = self._lane_path(f"{EGO_IN}_{lanes - 1}", EGO_OUT)
-        self._ego_path = ego_path
         self._lane_paths = [self._lane_path(f"{ONCOMING_IN}_{i}", "S_out") for i in range(lanes)]
         self._crossings = []
         self._zones = []
