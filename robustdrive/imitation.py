@@ -52,6 +52,8 @@ class DaggerConfig:
     #: Label with the privileged driver (sees every car) or with the same driver reading only the
     #: observation, whose actions are a function of what the clone sees and so can be imitated exactly.
     privileged: bool = True
+    #: The expert's planned braking reserve (``GapAcceptingDriver.brake_fraction``).
+    brake_fraction: float = 1.0
 
 
 def deterministic_action(policy: Any, obs: torch.Tensor) -> torch.Tensor:
@@ -105,7 +107,7 @@ def dagger(
     """Train ``policy`` (an SB3 ActorCriticPolicy on the extended observation) by DAgger in ``env``."""
     rng = np.random.default_rng(config.seed)
     env.reset(seed=config.seed)  # starts SUMO so the expert can read the junction geometry
-    expert = GapAcceptingDriver.for_env(env)
+    expert = GapAcceptingDriver.for_env(env, brake_fraction=config.brake_fraction)
     if not config.privileged:
         expert.env = None
     learner = _Learner(policy)

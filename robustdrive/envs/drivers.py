@@ -76,6 +76,7 @@ class GapAcceptingDriver:
         decision_period: float = 1.0,
         car_length: float = 4.0,
         stop_buffer: float = 1.0,
+        brake_fraction: float = 1.0,
         env: Any = None,
     ) -> None:
         self.zones = [tuple(z) for z in zones]
@@ -85,6 +86,9 @@ class GapAcceptingDriver:
         self.dt = decision_period
         self.car_length = car_length
         self.stop_buffer = stop_buffer
+        #: The deceleration (fraction of β) it plans to be able to stop with; below 1 it approaches slower
+        #: and keeps a reserve, so that a slightly wrong decision (an imitator's) can still be corrected.
+        self.brake_fraction = brake_fraction
         self.env = env
         #: Cars per lane the last observation showed (unbound driver only).
         self._visible = 1
@@ -171,7 +175,7 @@ class GapAcceptingDriver:
         room = max(to_conflict - self.stop_buffer, 0.0)
         for a in np.linspace(1.0, -1.0, 41):
             v_next, travelled = self._advance(v, float(a))
-            if travelled + v_next**2 / (2 * self.beta) <= room:
+            if travelled + v_next**2 / (2 * self.beta * self.brake_fraction) <= room:
                 return np.asarray([a], dtype=np.float32)
         # Too late to stop before the conflict area: stopping inside it is worse than crossing.
         return np.ones(1, dtype=np.float32)

@@ -145,3 +145,32 @@ def test_always_go_collides_on_some_of_the_same_seeds(always_go_episodes: dict) 
     same = [always_go_episodes[s] for s in range(10)]
     assert 1 <= sum(ep.collided for ep in same) <= 9
     assert any(ep.succeeded for ep in same)
+
+
+def test_a_braking_reserve_makes_the_driver_slow_down_earlier() -> None:
+    # A car about to reach lane 2: no gap, so both must stay stoppable 30 m before the conflict area.
+    obs = extended_obs(15.0, 30.0, [None, None, (12.0, 14.0)])
+    full = float(GapAcceptingDriver().act(obs)[0])
+    reserve = float(GapAcceptingDriver(brake_fraction=0.5).act(obs)[0])
+    assert reserve < full
+    assert reserve < 0.0  # at 15 m/s and 30 m out, planning with half of β means braking now
+
+
+def test_the_unbound_driver_may_go_behind_a_car_when_v2_shows_the_next_one_is_far() -> None:
+    from robustdrive.envs.drivers import PRESET_ZONES
+
+    def v2_obs(lane0: list[tuple[float, float]]) -> np.ndarray:
+        obs = np.ones(39, dtype=np.float32)
+        obs[0], obs[26] = 0.0, 1.0 / 200.0  # standing 1 m before the conflict area
+        for j, (d, speed) in enumerate(lane0):
+            k = 27 + 2 * j  # lane 0 (the far one: the ego reaches it ≈ 1.9 s after starting), car j
+            obs[k], obs[k + 1] = d / 200.0, min(max(d, 0.0) / speed, 20.0) / 20.0
+        return obs
+
+    driver = GapAcceptingDriver(PRESET_ZONES)
+    # A car on lane 0's stretch now (gone in 0.8 s), the next one 150 m away: go behind the first.
+    assert driver.act(v2_obs([(2.0, 14.0), (150.0, 14.0)]))[0] == 1.0
+    # The same with the next car 20 m away: wait.
+    assert driver.act(v2_obs([(2.0, 14.0), (20.0, 14.0)]))[0] < 1.0
+    # With v1 (one car shown), going behind the car is never accepted: a follower may be hidden.
+    assert driver.act(extended_obs(0.0, 1.0, [(2.0, 14.0), None, None]))[0] < 1.0
