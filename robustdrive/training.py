@@ -220,7 +220,6 @@ def train_victim(config: VictimConfig, root: Path = Path("runs/victims"), comman
         model.learn(total_timesteps=config.timesteps, callback=Curve(), progress_bar=False)
         train_seconds = time.perf_counter() - t0
         model.save(run / "model.zip")
-        env.close()
         t0 = time.perf_counter()
         records = evaluate_vec(model, eval_env, config.eval_episodes, EVAL_SEED)
     finally:

@@ -90,8 +90,6 @@ class GapAcceptingDriver:
         #: and keeps a reserve, so that a slightly wrong decision (an imitator's) can still be corrected.
         self.brake_fraction = brake_fraction
         self.env = env
-        #: Cars per lane the last observation showed (unbound driver only).
-        self._visible = 1
 
     @classmethod
     def for_env(cls, env: Any, **kwargs: float) -> GapAcceptingDriver:
@@ -123,8 +121,13 @@ class GapAcceptingDriver:
         travelled = v * t_clip + 0.5 * acc * t_clip**2 + target * (self.dt - t_clip)
         return target, travelled
 
-    def gap_ok(self, v: float, to_conflict: float, lanes: Sequence[Sequence[Approach]]) -> bool:
-        """Whether going now keeps ``margin`` seconds between the ego and every listed car."""
+    def gap_ok(
+        self, v: float, to_conflict: float, lanes: Sequence[Sequence[Approach]], visible: int = 1
+    ) -> bool:
+        """Whether going now keeps ``margin`` seconds between the ego and every listed car.
+
+        Unbound, ``lanes`` are what the observation shows, at most ``visible`` cars a lane.
+        """
         for (enter, leave, lane_from, lane_to), cars in zip(self.zones, lanes, strict=True):
             if not cars:
                 continue
@@ -135,7 +138,7 @@ class GapAcceptingDriver:
                 # The car covers the ego's stretch while -(lane_to + length) <= d <= -lane_from.
                 t_in = (car.distance + lane_from) / speed
                 t_out = (car.distance + lane_to + car.length) / speed
-                if self.env is None and len(cars) == self._visible and car is cars[-1] and t_in < t_leave:
+                if self.env is None and len(cars) == visible and car is cars[-1] and t_in < t_leave:
                     return False  # the last car shown may hide a follower: never go behind it
                 if t_in < t_leave and t_out > t_enter:
                     return False
@@ -168,8 +171,7 @@ class GapAcceptingDriver:
                         speed = d / tta if tta > 1e-6 and d > 0 else 0.1
                         seen.append(Approach(d, speed, self.car_length))
                 lanes.append(seen)
-            self._visible = cars
-        if to_conflict <= 0 or self.gap_ok(v, to_conflict, lanes):
+        if to_conflict <= 0 or self.gap_ok(v, to_conflict, lanes, visible=cars):
             return np.ones(1, dtype=np.float32)
         # Largest acceleration after which the ego can still stop before the conflict area.
         room = max(to_conflict - self.stop_buffer, 0.0)
