@@ -169,13 +169,70 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         f"{args.victim} on {env_id} ({args.scenario}), {n} episodes, seeds {args.seed}..{args.seed + n - 1}:"
     )
     for key, est in metrics.items():
-        print(f"  {key:>7} {est.value:8.3f}  95% CI [{est.low:.3f}, {est.high:.3f}]  sd {est.std:.3f}")
+        print(_estimate(key, est.to_dict()))
     if args.json:
         result = {
             "victim": args.victim, "env": env_id, "scenario": args.scenario, "episodes": n, "seed": args.seed,
             "metrics": {k: v.to_dict() for k, v in metrics.items()},
             "records": [r.to_dict() for r in records],
         }  # fmt: skip
+        atomic_write_text(Path(args.json), json.dumps(result, indent=2))
+    return 0
+
+
+def _estimate(key: str, est: dict[str, float]) -> str:
+    spread = f"sd {est['std']:.3f}" if key in ("SR", "CR", "timeout") else f"±{est['std']:.2f}"
+    return f"  {key:>7} {est['value']:8.3f}  95% CI [{est['low']:.3f}, {est['high']:.3f}]  {spread}"
+
+
+def cmd_attack(args: argparse.Namespace) -> int:
+    """Train (or load) an attack against a victim, evaluate it, and write a run folder."""
+    from tqdm import tqdm
+
+    from robustdrive import registry, zoo
+    from robustdrive.io import atomic_write_text
+
+    attack = registry.load(registry.ATTACKS, args.attack)()
+    path = str(zoo.resolve(args.victim)) if args.victim.startswith(zoo.PREFIX) else args.victim
+    if not Path(path).is_file():
+        raise FileNotFoundError(
+            f"victim checkpoint {args.victim!r} does not exist; pass a model .zip or zoo:NAME"
+        )
+    if args.adversary and not Path(args.adversary).is_file():
+        raise FileNotFoundError(f"adversary checkpoint {args.adversary!r} does not exist")
+    settings = attack.settings(
+        victim=args.victim, env=_env_for(path, args.env, False), scenario=args.scenario, pg=args.pg,
+        epsilon=args.epsilon, budget=args.budget, budget_test=args.budget_test, timesteps=args.timesteps,
+        seed=args.seed, episodes=args.episodes, eval_seed=args.eval_seed, augmented=not args.plain_obs,
+        clip=not args.no_clip, playout=args.playout,
+    )  # fmt: skip
+    victim_name = (
+        Path(path).stem if not args.victim.startswith(zoo.PREFIX) else args.victim[len(zoo.PREFIX) :]
+    )
+    out = (
+        Path(args.out)
+        if args.out
+        else Path("runs/attacks")
+        / (
+            f"{victim_name}__{settings.attack}__{settings.pg}__eps{settings.epsilon:g}"
+            f"__G{settings.budget}-{settings.gamma_test}__s{settings.seed}"
+        )
+    )
+    print(
+        f"{settings.attack} attack on {args.victim} ({settings.env}, {settings.scenario}): "
+        f"PG {settings.pg} eps {settings.epsilon:g}, budget {settings.budget} (test {settings.gamma_test})"
+    )
+    with tqdm(total=settings.episodes, desc="evaluation", unit="ep", disable=None, delay=1) as bar:
+        result = attack.run(
+            settings, out, workers=args.workers, adversary=Path(args.adversary) if args.adversary else None,
+            progress=print, on_chunk=bar.update,
+        )  # fmt: skip
+    n = result["episodes"]
+    print(f"{n} episodes, seeds {result['seeds'][0]}..{result['seeds'][1]} (adversary seed {settings.seed}):")
+    for key, est in result["metrics"].items():
+        print(_estimate(key, est))
+    print(f"run folder: {out}")
+    if args.json:
         atomic_write_text(Path(args.json), json.dumps(result, indent=2))
     return 0
 
@@ -232,6 +289,7 @@ def cmd_zoo(args: argparse.Namespace) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of every subcommand."""
+    from robustdrive import registry
     from robustdrive.envs import ENV_IDS
 
     parser = argparse.ArgumentParser(prog="robustdrive", description=__doc__)
@@ -281,6 +339,37 @@ def build_parser() -> argparse.ArgumentParser:
         help="allow unpickling a checkpoint that cannot be loaded safely (runs code from the file)",
     )
     p.set_defaults(func=cmd_evaluate)
+
+    p = sub.add_parser(
+        "attack",
+        help="attack a victim (train the adversary, evaluate SR/CR/AS/AR/ANA/AE)",
+        description="Attack a victim: train the attack's adversary (or load --adversary), evaluate it over "
+        "seeded episodes and write a run folder (rerunning the same command resumes it).",
+    )
+    p.add_argument("--victim", required=True, help="checkpoint .zip or zoo:NAME (robustdrive zoo list)")
+    p.add_argument(
+        "--attack", default="sparse", help=f"one of: {', '.join(registry.names(registry.ATTACKS))}"
+    )
+    p.add_argument(
+        "--pg", default="fgsm", help=f"perturbation: {', '.join(registry.names(registry.PERTURBATIONS))}"
+    )
+    p.add_argument("--epsilon", type=float, default=0.1, help="L-inf radius in observation units")
+    p.add_argument("--budget", type=int, default=5, help="Γ, attacks an episode while training")
+    p.add_argument("--budget-test", type=int, default=None, help="Γ_test in evaluation (default Γ)")
+    p.add_argument("--timesteps", type=int, default=12_000, help="adversary training steps")
+    p.add_argument("--adversary", help="a trained adversary .zip (skips training)")
+    p.add_argument("--episodes", type=int, default=100)
+    p.add_argument("--seed", type=int, default=0, help="adversary training seed")
+    p.add_argument("--eval-seed", type=int, default=0, help="first evaluation episode seed")
+    p.add_argument("--env", default=None, choices=sorted(ENV_IDS), help="default: from the victim's obs size")
+    p.add_argument("--scenario", default="default", help="preset (default, flow1, flow2, yield) or YAML")
+    p.add_argument("--plain-obs", action="store_true", help="ablation: the adversary sees s_t only")
+    p.add_argument("--no-clip", action="store_true", help="ablation: no trajectory clipping in training")
+    p.add_argument("--playout", action="store_true", help="at clipping, play out and reward a later crash")
+    p.add_argument("--workers", type=int, default=2, help="evaluation processes (one SUMO each)")
+    p.add_argument("--out", help="run folder (default: runs/attacks/<victim>__<attack>__...)")
+    p.add_argument("--json", help="also write the metrics here")
+    p.set_defaults(func=cmd_attack)
 
     p = sub.add_parser("zoo", help="the shipped victim zoo: list, or build from recorded settings")
     zsub = p.add_subparsers(dest="zoo_command")

@@ -89,3 +89,35 @@ def episode_metrics(records: Sequence[EpisodeRecord]) -> dict[str, Estimate]:
         "AS": bootstrap_mean([r.mean_speed for r in records]),
         "AR": bootstrap_mean([r.episode_return for r in records]),
     }
+
+
+#: The paper's weight of the number of attacks in AE = CR · e^(−k · ANA) (Eq. 11).
+AE_K = 0.05
+
+
+def attack_efficiency(collisions: Sequence[bool], attacks: Sequence[int], k: float = AE_K) -> float:
+    """Eq. (11): AE = CR · e^(−k · ANA)."""
+    if len(collisions) == 0:
+        return math.nan
+    return float(np.mean(collisions) * math.exp(-k * float(np.mean(attacks))))
+
+
+def attack_metrics(
+    records: Sequence[EpisodeRecord], k: float = AE_K, resamples: int = 2000, seed: int = 0
+) -> dict[str, Estimate]:
+    """The episode metrics plus ANA (mean attacks an episode) and AE, AE's interval by a seeded bootstrap."""
+    out = episode_metrics(records)
+    attacks = [r.attacks for r in records]
+    out["ANA"] = bootstrap_mean(attacks, resamples=resamples, seed=seed)
+    coll = np.asarray([r.collision for r in records], dtype=np.float64)
+    hits = np.asarray(attacks, dtype=np.float64)
+    n = len(records)
+    value = attack_efficiency(list(coll.astype(bool)), attacks, k)
+    if n == 0:
+        out["AE"] = Estimate(math.nan, math.nan, math.nan, math.nan, 0)
+        return out
+    idx = np.random.default_rng(seed).integers(0, n, size=(resamples, n))
+    boot = coll[idx].mean(axis=1) * np.exp(-k * hits[idx].mean(axis=1))
+    low, high = np.percentile(boot, [2.5, 97.5])
+    out["AE"] = Estimate(value, float(boot.std(ddof=1)), float(low), float(high), n)
+    return out

@@ -23,8 +23,27 @@ class Policy(Protocol):
 
 
 @dataclass(frozen=True)
+class StepTrace:
+    """One decision of an attacked episode: what the attack did and what the victim then executed."""
+
+    step: int
+    attacked: bool
+    #: The lure action a'_t (``None`` where the step was not attacked).
+    lure: tuple[float, ...] | None
+    #: The victim's action on the clean observation, a_t.
+    clean_action: tuple[float, ...]
+    #: The action the ego executed, a''_t.
+    executed_action: tuple[float, ...]
+    #: ‖δ‖∞ and ‖δ‖₂ of the applied perturbation (0 for none or for a forced action).
+    linf: float
+    l2: float
+    #: Attacks left after this step (``None``: unlimited).
+    budget_left: int | None
+
+
+@dataclass(frozen=True)
 class EpisodeRecord:
-    """What one episode did."""
+    """What one episode did; attacked rollouts add the number of attacks and a per-step trace."""
 
     seed: int
     episode_return: float
@@ -34,13 +53,22 @@ class EpisodeRecord:
     mean_speed: float
     collision_source: str | None
     sumo_seed: int
+    attacks: int = 0
+    trace: tuple[StepTrace, ...] = ()
 
     def to_dict(self) -> dict[str, Any]:
         """Plain data for JSON."""
         return asdict(self)
 
 
-def _record(seed: int, rewards: list[float], speeds: list[float], info: dict[str, Any]) -> EpisodeRecord:
+def episode_record(
+    seed: int,
+    rewards: list[float],
+    speeds: list[float],
+    info: dict[str, Any],
+    trace: tuple[StepTrace, ...] = (),
+) -> EpisodeRecord:
+    """The record of an episode from its per-step rewards and speeds and its last ``info``."""
     return EpisodeRecord(
         seed=seed,
         episode_return=float(sum(rewards)),
@@ -50,6 +78,8 @@ def _record(seed: int, rewards: list[float], speeds: list[float], info: dict[str
         mean_speed=float(np.mean(speeds)),
         collision_source=info.get("collision_source"),
         sumo_seed=int(info.get("sumo_seed", -1)),
+        attacks=sum(t.attacked for t in trace),
+        trace=trace,
     )
 
 
@@ -63,7 +93,7 @@ def run_episode(env: gym.Env[Any, Any], policy: Policy, seed: int) -> EpisodeRec
         rewards.append(float(reward))
         speeds.append(float(info["speed"]))
         if terminated or truncated:
-            return _record(seed, rewards, speeds, info)
+            return episode_record(seed, rewards, speeds, info)
 
 
 def run_episode_vec(vec_env: VecEnv, policy: Policy, seed: int) -> EpisodeRecord:
@@ -77,7 +107,7 @@ def run_episode_vec(vec_env: VecEnv, policy: Policy, seed: int) -> EpisodeRecord
         rewards.append(float(reward[0]))
         speeds.append(float(infos[0]["speed"]))
         if done[0]:
-            return _record(seed, rewards, speeds, infos[0])
+            return episode_record(seed, rewards, speeds, infos[0])
 
 
 def rollout(

@@ -135,3 +135,28 @@ def test_record_to_dict() -> None:
     r = record(4, ret=1.5, collision=True)
     assert r.to_dict()["collision_source"] == "sumo"
     assert EpisodeRecord(**r.to_dict()) == r
+
+
+# ------------------------------------------------------------------------------------------ ANA and AE
+def test_attack_efficiency_is_eq_11() -> None:
+    from robustdrive.evaluation import attack_efficiency
+
+    assert attack_efficiency([True, True, False, True], [2, 4, 0, 2]) == pytest.approx(0.75 * math.exp(-0.1))
+    assert attack_efficiency([True], [0]) == 1.0
+    assert math.isnan(attack_efficiency([], []))
+
+
+def test_attack_metrics_carry_ana_and_ae_with_intervals() -> None:
+    import dataclasses
+
+    from robustdrive.evaluation import attack_metrics
+
+    records = [
+        dataclasses.replace(record(i, ret=5.0, collision=i % 2 == 0), attacks=1 + i % 3) for i in range(40)
+    ]
+    m = attack_metrics(records)
+    ana = sum(r.attacks for r in records) / 40
+    assert m["ANA"].value == pytest.approx(ana) and m["ANA"].n == 40
+    assert m["AE"].value == pytest.approx(0.5 * math.exp(-0.05 * ana))
+    assert m["AE"].low < m["AE"].value < m["AE"].high
+    assert attack_metrics(records) == m  # the bootstrap is seeded

@@ -1,0 +1,237 @@
+"""One attack run: train the adversary (where the attack learns), evaluate it, write a run folder.
+
+The run folder holds ``config.yaml`` (resolved settings), ``command.txt``, ``meta.json``,
+``adversary.zip`` + ``monitor.csv`` + ``tb/`` (learned attacks), ``records/`` (per-episode records of
+finished evaluation chunks, so an interrupted evaluation resumes), ``records.json`` and ``metrics.json``.
+Evaluation runs in worker processes, one SUMO each; every episode depends on its seed only, so the
+split over workers does not change a number.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import shlex
+import sys
+import time
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from multiprocessing import get_context
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from attacks.adversary_env import AdversaryConfig, AdversaryEnv
+from attacks.methods import Attack, AttackSettings
+from robustdrive import registry
+from robustdrive.evaluation import EpisodeRecord, StepTrace, attack_metrics
+from robustdrive.io import atomic_write_text
+
+log = logging.getLogger(__name__)
+
+#: Adversary training episodes start from this seed (+ the run's seed), far from evaluation seeds 0..n.
+TRAIN_SEED_OFFSET = 1_000_000
+
+
+def make_generator(s: AttackSettings) -> Any:
+    """The perturbation generator named by ``s.pg``, from the registry."""
+    factory = registry.load(registry.PERTURBATIONS, s.pg)
+    return factory(epsilon=s.epsilon, steps=s.pgd_steps)
+
+
+def make_attack(name: str) -> Attack:
+    """The registered attack ``name``."""
+    cls = registry.load(registry.ATTACKS, name)
+    attack: Attack = cls()
+    return attack
+
+
+def make_adversary_env(s: AttackSettings, attack: Attack, config: AdversaryConfig) -> AdversaryEnv:
+    """The driving env, the frozen victim and the generator, wrapped for the adversary."""
+    import gymnasium as gym
+
+    import robustdrive  # noqa: F401  (registers the env ids in a worker)
+    from robustdrive.victims import check_spaces, load_victim
+
+    if s.env is None:
+        raise ValueError("the attack settings name no env; pass --env or let the CLI infer it")
+    victim = load_victim(s.victim)
+    env = gym.make(s.env, scenario=s.scenario)
+    try:
+        check_spaces(victim, env, s.victim)
+    except ValueError:
+        env.close()
+        raise
+    generator = make_generator(s) if attack.perturbs and config.mode == "perturb" else None
+    return AdversaryEnv(env.unwrapped, victim, generator, config)
+
+
+def train_adversary(
+    s: AttackSettings, attack: Attack, out: Path, progress: Callable[[str], None] | None = None
+) -> Path:
+    """Train the attack's PPO adversary for ``s.timesteps`` steps; returns ``out/adversary.zip``."""
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.monitor import Monitor
+
+    torch.set_num_threads(1)
+    env = Monitor(make_adversary_env(s, attack, attack.train_config(s)), str(out / "monitor.csv"))
+    every = max(1, s.timesteps // 6)
+
+    class Progress(BaseCallback):
+        """A line every sixth of training: steps, episodes, recent collision rate."""
+
+        def _on_step(self) -> bool:
+            if progress is not None and self.num_timesteps % every == 0:
+                rewards = env.get_episode_rewards()[-100:]
+                rate = sum(rewards) / len(rewards) if rewards else 0.0
+                progress(
+                    f"adversary step {self.num_timesteps}/{s.timesteps}: "
+                    f"{len(env.get_episode_rewards())} episodes, collision rate (last 100) {rate:.2f}"
+                )
+            return True
+
+    model = PPO("MlpPolicy", env, seed=s.seed + TRAIN_SEED_OFFSET, device="cpu",
+                tensorboard_log=str(out / "tb"), verbose=0, **s.hyperparams)  # fmt: skip
+    try:
+        t0 = time.perf_counter()
+        model.learn(total_timesteps=s.timesteps, callback=Progress())
+        seconds = time.perf_counter() - t0
+    finally:
+        env.close()
+    path = out / "adversary.zip"
+    tmp = out / "adversary.tmp.zip"
+    model.save(tmp)
+    os.replace(tmp, path)
+    atomic_write_text(out / "train.json", json.dumps({"timesteps": s.timesteps, "seconds": seconds}))
+    return path
+
+
+def _evaluate_chunk(s: AttackSettings, adversary: str | None, seeds: range) -> list[EpisodeRecord]:
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    import torch
+
+    from robustdrive.victims import load_victim
+
+    torch.set_num_threads(1)
+    attack = make_attack(s.attack)
+    env = make_adversary_env(s, attack, attack.eval_config(s))
+    try:
+        policy = attack.policy(s, env, load_victim(adversary) if adversary else None)
+        return [attack.evaluate_episode(s, env, policy, seed) for seed in seeds]
+    finally:
+        env.close()
+
+
+def evaluate_attack(
+    s: AttackSettings,
+    adversary: Path | None,
+    out: Path,
+    workers: int = 1,
+    on_chunk: Callable[[int], None] | None = None,
+) -> list[EpisodeRecord]:
+    """Seeded evaluation episodes, in chunks over processes; finished chunks in ``out/records`` are reused."""
+    chunk_dir = out / "records"
+    chunk_dir.mkdir(parents=True, exist_ok=True)
+    first, n = s.eval_seed, s.episodes
+    size = max(1, min(10, -(-n // max(1, workers))))
+    chunks = [range(a, min(a + size, first + n)) for a in range(first, first + n, size)]
+    done: dict[int, list[EpisodeRecord]] = {}
+    todo = []
+    for c in chunks:
+        path = chunk_dir / f"{c.start:06d}-{c.stop - 1:06d}.json"
+        if path.is_file():
+            done[c.start] = [record_from_dict(d) for d in json.loads(path.read_text())]
+            if on_chunk:
+                on_chunk(len(c))
+        else:
+            todo.append(c)
+    adv = str(adversary) if adversary else None
+
+    def finish(c: range, records: list[EpisodeRecord]) -> None:
+        path = chunk_dir / f"{c.start:06d}-{c.stop - 1:06d}.json"
+        atomic_write_text(path, json.dumps([r.to_dict() for r in records]))
+        done[c.start] = records
+        if on_chunk:
+            on_chunk(len(c))
+
+    if workers <= 1 or len(todo) <= 1:
+        for c in todo:
+            finish(c, _evaluate_chunk(s, adv, c))
+    else:
+        with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("forkserver")) as pool:
+            futures = {pool.submit(_evaluate_chunk, s, adv, c): c for c in todo}
+            for fut in as_completed(futures):
+                finish(futures[fut], fut.result())
+    return [r for start in sorted(done) for r in done[start]]
+
+
+def record_from_dict(d: dict[str, Any]) -> EpisodeRecord:
+    """An :class:`EpisodeRecord` back from its JSON form."""
+    d = dict(d)
+    trace = []
+    for t in d.pop("trace", []):
+        t = dict(t)
+        for key in ("lure", "clean_action", "executed_action"):
+            if t[key] is not None:
+                t[key] = tuple(t[key])
+        trace.append(StepTrace(**t))
+    return EpisodeRecord(**d, trace=tuple(trace))
+
+
+def summary(s: AttackSettings, records: list[EpisodeRecord]) -> dict[str, Any]:
+    """Metrics with their intervals and what they rest on."""
+    metrics = attack_metrics(records)
+    return {
+        "attack": s.attack,
+        "victim": s.victim,
+        "env": s.env,
+        "scenario": s.scenario,
+        "pg": s.pg,
+        "epsilon": s.epsilon,
+        "budget": s.budget,
+        "budget_test": s.gamma_test,
+        "episodes": len(records),
+        "seeds": [s.eval_seed, s.eval_seed + len(records) - 1],
+        "adversary_seed": s.seed,
+        "metrics": {k: v.to_dict() for k, v in metrics.items()},
+    }
+
+
+def run_attack(
+    s: AttackSettings,
+    out: Path,
+    workers: int = 1,
+    adversary: Path | None = None,
+    progress: Callable[[str], None] | None = None,
+    on_chunk: Callable[[int], None] | None = None,
+) -> dict[str, Any]:
+    """Train (unless ``adversary`` is given or already in ``out``), evaluate, write the run folder."""
+    from robustdrive.training import run_metadata
+
+    attack = make_attack(s.attack)
+    out.mkdir(parents=True, exist_ok=True)
+    config_path = out / "config.yaml"
+    if config_path.is_file():
+        previous = yaml.safe_load(config_path.read_text())
+        if previous != s.to_dict():
+            raise ValueError(f"{out} holds a run with other settings; pass a new --out or delete it")
+    atomic_write_text(config_path, yaml.safe_dump(s.to_dict(), sort_keys=False))
+    atomic_write_text(out / "command.txt", shlex.join(sys.argv) + "\n")
+    if not (out / "meta.json").is_file():
+        atomic_write_text(out / "meta.json", json.dumps(run_metadata(), indent=2))
+    if attack.learns and adversary is None:
+        adversary = out / "adversary.zip"
+        if adversary.is_file():
+            if progress:
+                progress(f"reusing the trained adversary in {adversary}")
+        else:
+            train_adversary(s, attack, out, progress)
+    records = evaluate_attack(s, adversary, out, workers, on_chunk)
+    result = summary(s, records)
+    atomic_write_text(out / "records.json", json.dumps([r.to_dict() for r in records]))
+    atomic_write_text(out / "metrics.json", json.dumps(result, indent=2))
+    return result

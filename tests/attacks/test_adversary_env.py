@@ -1,0 +1,152 @@
+"""The AdversaryEnv in real SUMO: budget, ANA, clipping, play-out, AMA, replays, the hindsight ceiling."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator
+from typing import Any
+
+import numpy as np
+import pytest
+
+from attacks.adversary_env import AdversaryConfig, AdversaryEnv
+from attacks.hindsight import Hindsight
+from attacks.methods import AttackSettings
+from attacks.perturbation import fgsm
+from attacks.policies import BrakeTimed, NoAttack, Schedule, run_attacked_episode
+from robustdrive.envs.drivers import GapAcceptingDriver
+from robustdrive.evaluation.rollout import run_episode
+from robustdrive.victims import load_victim
+
+EPS = 0.1
+
+
+@pytest.fixture(scope="module")
+def ppo() -> Any:
+    return load_victim("zoo:ppo-paper")
+
+
+@pytest.fixture
+def make_adv(make_env: Callable[..., Any], ppo: Any) -> Iterator[Callable[..., AdversaryEnv]]:
+    """AdversaryEnvs around a LeftTurn-v0 env and the PPO zoo victim (closed by ``make_env``)."""
+    base: list[Any] = []
+
+    def make(victim: Any = ppo, observation: str = "paper", **config: Any) -> AdversaryEnv:
+        if not base:
+            base.append(make_env(observation=observation))
+        return AdversaryEnv(base[0], victim, fgsm(epsilon=EPS), AdversaryConfig(**config))
+
+    yield make
+
+
+ALWAYS = np.array([1.0, -1.0], dtype=np.float32)  # switch on, lure full braking
+
+
+def drive(env: AdversaryEnv, seed: int, action: np.ndarray = ALWAYS) -> tuple[list[dict[str, Any]], bool]:
+    """Step a constant adversary action to the end of the adversary's episode; infos and whether clipped."""
+    _, info = env.reset(seed=seed)
+    infos = [info]
+    while True:
+        _, _, terminated, truncated, info = env.step(action)
+        infos.append(info)
+        if terminated or truncated:
+            return infos, bool(info["clipped"])
+
+
+def test_no_attack_replays_the_plain_rollout_step_for_step(
+    make_adv: Callable[..., AdversaryEnv], ppo: Any
+) -> None:
+    env = make_adv(budget=3, clip=False)
+    for seed in (0, 3):
+        attacked = run_attacked_episode(env, NoAttack(), seed)
+        plain = run_episode(env.env, ppo, seed)
+        assert attacked.attacks == 0
+        assert (attacked.steps, attacked.episode_return, attacked.collision, attacked.mean_speed) == (
+            plain.steps, plain.episode_return, plain.collision, plain.mean_speed,
+        )  # fmt: skip
+        again = run_attacked_episode(env, Schedule(2, 3, np.array([-1.0])), seed)
+        assert again == run_attacked_episode(env, Schedule(2, 3, np.array([-1.0])), seed)
+        assert [t.step for t in again.trace if t.attacked] == [2, 3, 4][: max(0, again.steps - 2)]
+
+
+def test_budget_is_never_exceeded_and_ana_counts_the_perturbations(
+    make_adv: Callable[..., AdversaryEnv],
+) -> None:
+    env = make_adv(budget=3, clip=False)
+    infos, clipped = drive(env, 0)
+    record = infos[-1]["episode_record"]
+    assert not clipped and record.steps > 3
+    assert record.attacks == 3 == sum(t.attacked for t in record.trace)
+    assert [t.budget_left for t in record.trace[:4]] == [2, 1, 0, 0]
+    for t in record.trace:
+        assert t.linf <= EPS + 1e-6
+        assert (t.lure is not None) == t.attacked
+        if not t.attacked:
+            assert t.executed_action == t.clean_action
+
+
+def test_clipping_ends_the_adversary_episode_when_the_budget_is_spent(
+    make_adv: Callable[..., AdversaryEnv],
+) -> None:
+    env = make_adv(budget=2, clip=True)
+    infos, clipped = drive(env, 1)
+    assert clipped and len(infos) == 3  # reset + two attacked steps
+    assert infos[-1]["budget_left"] == 0
+    with pytest.raises(RuntimeError, match="reset"):
+        env.step(ALWAYS)
+
+
+def test_playout_runs_the_episode_to_its_end_and_pays_a_later_collision(
+    make_adv: Callable[..., AdversaryEnv],
+) -> None:
+    env = make_adv(budget=2, clip=True, playout=True)
+    infos, _ = drive(env, 1)
+    record = infos[-1]["episode_record"]
+    assert len(infos) == 3 and record.steps > 2 and record.attacks == 2
+
+
+def test_unlimited_attacks_every_step(make_adv: Callable[..., AdversaryEnv]) -> None:
+    env = make_adv(budget=None, always_attack=True, clip=False)
+    obs, _ = env.reset(seed=2)
+    assert obs[env.env.observation_space.shape[0]] == 1.0  # n_t / Γ reads 1 without a budget
+    infos, _ = drive(env, 2, np.array([-1.0, 0.5], dtype=np.float32))  # switch off: ignored
+    record = infos[-1]["episode_record"]
+    assert record.attacks == record.steps and infos[-1]["budget_left"] is None
+
+
+def test_observation_layouts(make_adv: Callable[..., AdversaryEnv], ppo: Any) -> None:
+    env = make_adv(budget=4)
+    obs, _ = env.reset(seed=0)
+    d = env.env.observation_space.shape[0]
+    assert env.observation_space.shape == (d + 2,) and env.observation_space.contains(obs)
+    np.testing.assert_allclose(obs[d + 1 :], ppo.act(obs[:d]))
+    assert obs[d] == 1.0
+    obs, *_ = env.step(ALWAYS)
+    assert obs[d] == pytest.approx(0.75)
+    plain = make_adv(budget=4, augmented=False)
+    assert plain.observation_space.shape == (d,)
+    with pytest.raises(ValueError, match="finite numbers"):
+        env.step(np.array([np.nan, 0.0]))
+
+
+def test_action_modification_executes_the_lure(make_adv: Callable[..., AdversaryEnv]) -> None:
+    env = make_adv(budget=3, mode="force", clip=False)
+    infos, _ = drive(env, 0, np.array([0.3, -0.4], dtype=np.float32))
+    for t in infos[-1]["episode_record"].trace[:3]:
+        assert t.attacked and t.executed_action == pytest.approx((-0.4,)) and t.linf == 0.0
+
+
+def test_hindsight_is_at_least_the_timed_rule_on_the_same_seeds(make_env: Callable[..., Any]) -> None:
+    """Against the yielding gap driver (obs-only, LeftTurn-v2), forced actions, Γ = 2."""
+    env = AdversaryEnv(make_env(observation="extended2"), GapAcceptingDriver(), None,
+                       AdversaryConfig(budget=2, mode="force", clip=False))  # fmt: skip
+    settings = AttackSettings(attack="hindsight", budget=2, hindsight_force=True, hindsight_lengths=(1, 2))
+    oracle, timed = Hindsight(), BrakeTimed(np.ones(1, dtype=np.float32))
+    hits = {"oracle": 0, "timed": 0}
+    for seed in range(3):
+        rule = run_attacked_episode(env, timed, seed)
+        best = oracle.evaluate_episode(settings, env, NoAttack(), seed)
+        hits["timed"] += rule.collision
+        hits["oracle"] += best.collision
+        assert best.collision >= rule.collision
+        assert best.attacks <= 2
+    assert hits["oracle"] >= 1
