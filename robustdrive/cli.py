@@ -238,20 +238,33 @@ def cmd_attack(args: argparse.Namespace) -> int:
 
 
 def cmd_train_victim(args: argparse.Namespace) -> int:
-    """Train one victim into a run folder."""
+    """Train one victim into a run folder, or resume an interrupted one."""
     import logging
+    import shlex
 
-    from robustdrive.training import load_victim_config, train_victim
+    from robustdrive.training import TrainingInterrupted, load_victim_config, resume_victim, train_victim
 
     logging.basicConfig(level=logging.INFO, format="%(message)s")
-    config = load_victim_config(
-        args.algo, args.config, seed=args.seed, timesteps=args.timesteps, env=args.env, scenario=args.scenario
-    )
-    print(
-        f"training {config.algo} on {config.env} ({config.scenario}) for {config.timesteps} steps, "
-        f"seed {config.seed}"
-    )
-    run = train_victim(config, Path(args.out))
+    try:
+        if args.resume:
+            flags = ("config", "seed", "timesteps", "env", "scenario")
+            given = [f"--{k}" for k in flags if getattr(args, k) is not None]
+            if given:
+                raise ValueError(f"--resume continues the run's own config; drop {' '.join(given)}")
+            run = resume_victim(Path(args.resume))
+        else:
+            config = load_victim_config(args.algo, args.config, seed=args.seed, timesteps=args.timesteps,
+                                        env=args.env, scenario=args.scenario)  # fmt: skip
+            print(
+                f"training {config.algo} on {config.env} ({config.scenario}) for {config.timesteps} steps, "
+                f"seed {config.seed}"
+            )
+            run = train_victim(config, Path(args.out))
+    except TrainingInterrupted as stop:
+        resume = shlex.join(["robustdrive", "train-victim", "--resume", str(stop.run)])
+        print(f"robustdrive: interrupted at step {stop.timesteps}, checkpoint saved; resume with: {resume}",
+              file=sys.stderr)  # fmt: skip
+        return 130
     result = json.loads((run / "metrics.json").read_text())
     m = result["metrics"]
     print(
@@ -311,8 +324,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", help="also write the result as JSON here")
     p.set_defaults(func=cmd_drive)
 
-    p = sub.add_parser("train-victim", help="train a PPO/SAC/TD3 victim into a run folder")
-    p.add_argument("--algo", required=True, choices=["ppo", "sac", "td3"])
+    p = sub.add_parser("train-victim", help="train a PPO/SAC/TD3/FNI victim into a run folder, or resume one")
+    what = p.add_mutually_exclusive_group(required=True)
+    what.add_argument("--algo", choices=["ppo", "sac", "td3", "fni"])
+    what.add_argument("--resume", metavar="RUN_DIR", help="continue an interrupted run from its checkpoint")
     p.add_argument("--config", help="victim YAML (default: the packaged configs/victims/<algo>.yaml)")
     p.add_argument("--seed", type=int, default=None)
     p.add_argument("--timesteps", type=int, default=None)

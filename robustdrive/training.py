@@ -5,24 +5,37 @@ revision), ``model.zip``, ``curve.csv`` (clean SR/CR/speed against training step
 (the final clean evaluation) and ``tb/`` (tensorboard). SUMO for evaluations runs in a subprocess:
 libsumo holds one simulation per process, and an evaluation in the training process would reload the
 simulation under the training env.
+
+While it trains, the folder also holds a resumable checkpoint: ``checkpoints/step-N/`` (``model.zip``,
+and ``replay_buffer.npz`` for off-policy algorithms) and ``checkpoint.json``, which names it and keeps
+the step count, the learning-curve rows and the training time so far. Each checkpoint is written in a
+temporary folder, renamed into place, and only then named by ``checkpoint.json`` (itself replaced
+atomically), so an interrupt at any moment leaves the previous checkpoint or the new one, never a part.
+:func:`resume_victim` continues from it. A resumed run is not bit-identical to an uninterrupted one:
+the interrupted episode restarts and the random streams are reseeded (with ``seed + step``).
 """
 
 from __future__ import annotations
 
 import csv
 import dataclasses
+import io
 import json
 import logging
+import os
 import platform
 import shlex
+import shutil
 import subprocess
 import sys
+import tempfile
 import time
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
+import numpy as np
 import yaml
 
 from robustdrive.config import check_keys
@@ -30,9 +43,17 @@ from robustdrive.evaluation import episode_metrics
 from robustdrive.evaluation.rollout import run_episode_vec
 from robustdrive.io import atomic_write_text
 
+if TYPE_CHECKING:  # stable-baselines3 pulls in torch: import it only when training
+    from stable_baselines3.common.base_class import BaseAlgorithm
+    from stable_baselines3.common.buffers import ReplayBuffer
+    from stable_baselines3.common.callbacks import BaseCallback
+
 log = logging.getLogger(__name__)
 
-ALGOS = ("ppo", "sac", "td3")
+#: ``fni`` is the FNI-RL-style safe agent (:mod:`robustdrive.victims.fni`); the others are SB3's.
+ALGOS = ("ppo", "sac", "td3", "fni")
+#: The file of a run folder that names its latest complete checkpoint.
+CHECKPOINT = "checkpoint.json"
 #: Seeds of the final clean evaluation (as in every report) and of the learning-curve checks.
 EVAL_SEED = 0
 CURVE_SEED = 100_000
@@ -42,7 +63,7 @@ CURVE_SEED = 100_000
 class VictimConfig:
     """How one victim is trained and evaluated."""
 
-    #: ``ppo``, ``sac`` or ``td3``.
+    #: ``ppo``, ``sac``, ``td3`` or ``fni``.
     algo: str
     #: Environment steps of training.
     timesteps: int = 12_000
@@ -60,12 +81,16 @@ class VictimConfig:
     curve_every: int = 2_000
     #: Episodes per learning-curve point.
     curve_episodes: int = 20
+    #: Training steps between two resumable checkpoints (0: only when interrupted and at the end).
+    checkpoint_every: int = 2_000
 
     def __post_init__(self) -> None:
         if self.algo not in ALGOS:
             raise ValueError(f"unknown algo {self.algo!r}; choose one of {ALGOS}")
         if self.timesteps < 1:
             raise ValueError("timesteps must be >= 1")
+        if self.checkpoint_every < 0 or self.curve_every < 0:
+            raise ValueError("checkpoint_every and curve_every must be >= 0")
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> VictimConfig:
@@ -166,33 +191,104 @@ def _as_policy(obj: Any) -> Any:
     return obj if hasattr(obj, "act") else _ModelPolicy(obj)
 
 
-def train_victim(config: VictimConfig, root: Path = Path("runs/victims"), command: str | None = None) -> Path:
-    """Train one victim with SB3 and write its run folder; returns the folder."""
-    import torch
+class TrainingInterrupted(KeyboardInterrupt):
+    """Ctrl-C stopped training after a checkpoint was saved; :func:`resume_victim` continues the run.
+
+    A ``KeyboardInterrupt``, so callers that do not know it still stop; the CLI prints how to resume.
+    """
+
+    def __init__(self, run: Path, timesteps: int) -> None:
+        super().__init__(
+            f"interrupted at step {timesteps}; resume with: robustdrive train-victim --resume {run}"
+        )
+        self.run = run
+        self.timesteps = timesteps
+
+
+def algo_class(algo: str) -> type[BaseAlgorithm]:
+    """The algorithm class that trains ``algo`` (one of :data:`ALGOS`)."""
     from stable_baselines3 import PPO, SAC, TD3
-    from stable_baselines3.common.callbacks import BaseCallback
 
-    from robustdrive.envs.vec_env import make_vec_env
+    from robustdrive.victims.fni import FNI
 
-    torch.set_num_threads(1)
+    classes: dict[str, type[BaseAlgorithm]] = {"ppo": PPO, "sac": SAC, "td3": TD3, "fni": FNI}
+    if algo not in classes:
+        raise ValueError(f"unknown algo {algo!r}; choose one of {ALGOS}")
+    return classes[algo]
+
+
+def train_victim(
+    config: VictimConfig,
+    root: Path = Path("runs/victims"),
+    command: str | None = None,
+    callback: BaseCallback | None = None,
+) -> Path:
+    """Train one victim and write its run folder; returns the folder.
+
+    ``callback`` is an extra SB3 callback (beside the learning curve and the checkpoints). Ctrl-C saves a
+    checkpoint and raises :class:`TrainingInterrupted`.
+    """
     run = new_run_dir(root, config)
     atomic_write_text(run / "config.yaml", yaml.safe_dump(dataclasses.asdict(config), sort_keys=False))
     atomic_write_text(run / "command.txt", (command or shlex.join(sys.argv)) + "\n")
     atomic_write_text(run / "meta.json", json.dumps(run_metadata(), indent=2))
+    return _train(config, run, None, callback)
 
-    env = make_vec_env(config.env, 1, seed=config.seed, env_kwargs={"scenario": config.scenario})
+
+def resume_victim(run: Path, command: str | None = None, callback: BaseCallback | None = None) -> Path:
+    """Continue an interrupted :func:`train_victim` run from its last checkpoint to its total timesteps.
+
+    The run folder is trusted: its checkpoint is loaded with SB3's own (pickle-based) loader.
+    """
+    config, state = _resumable(run)
+    log.info("resuming %s at step %d of %d", run, state["timesteps"], config.timesteps)
+    lines = (run / "command.txt").read_text() if (run / "command.txt").is_file() else ""
+    atomic_write_text(run / "command.txt", lines + (command or shlex.join(sys.argv)) + "\n")
+    meta_path = run / "meta.json"
+    meta = json.loads(meta_path.read_text()) if meta_path.is_file() else {}
+    meta.setdefault("resumed", []).append({"from_timesteps": state["timesteps"], **run_metadata()})
+    atomic_write_text(meta_path, json.dumps(meta, indent=2))
+    return _train(config, run, state, callback)
+
+
+def _resumable(run: Path) -> tuple[VictimConfig, dict[str, Any]]:
+    """The config and checkpoint state of a run folder, or a one-line reason it cannot be resumed."""
+    if not (run / "config.yaml").is_file():
+        raise ValueError(
+            f"{run} is not a train-victim run folder (no config.yaml); pass the folder it printed"
+        )
+    if (run / "metrics.json").is_file():
+        raise ValueError(f"{run} has finished (it has metrics.json): there is nothing to resume")
+    if not (run / CHECKPOINT).is_file():
+        raise ValueError(f"{run} has no checkpoint to resume from (it stopped before its first one)")
+    try:
+        config = VictimConfig.from_dict(yaml.safe_load((run / "config.yaml").read_text()))
+        state = json.loads((run / CHECKPOINT).read_text())
+        checkpoint = run / state["dir"]
+    except (yaml.YAMLError, json.JSONDecodeError, KeyError, TypeError) as exc:
+        raise ValueError(f"{run}: unreadable config.yaml or {CHECKPOINT} ({exc!r})") from None
+    if not (checkpoint / "model.zip").is_file():
+        raise ValueError(f"{run}: its checkpoint {state['dir']} is missing")
+    return config, state
+
+
+def _train(config: VictimConfig, run: Path, state: dict[str, Any] | None, callback: Any) -> Path:
+    """Train (from scratch, or from the checkpoint ``state``) to ``config.timesteps``, then evaluate."""
+    import torch
+    from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+    from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
+
+    from robustdrive.envs.vec_env import make_vec_env
+
+    torch.set_num_threads(1)
+    start = state["timesteps"] if state else 0
+    env = make_vec_env(config.env, 1, seed=config.seed + start, env_kwargs={"scenario": config.scenario})
     eval_env = subprocess_env(config.env, config.scenario)
-    cls = {"ppo": PPO, "sac": SAC, "td3": TD3}[config.algo]
-    model = cls("MlpPolicy", env, seed=config.seed, device="cpu", tensorboard_log=str(run / "tb"),
-                verbose=0, **config.hyperparams)  # fmt: skip
     curve_path = run / "curve.csv"
+    rows: list[dict[str, float]] = list(state["curve"]) if state else []
 
     class Curve(BaseCallback):
         """Clean SR/CR/speed on fixed seeds every ``curve_every`` steps (SUMO in a subprocess)."""
-
-        def __init__(self) -> None:
-            super().__init__()
-            self.rows: list[dict[str, float]] = []
 
         def _on_step(self) -> bool:
             if config.curve_every and self.num_timesteps % config.curve_every == 0:
@@ -204,27 +300,76 @@ def train_victim(config: VictimConfig, root: Path = Path("runs/victims"), comman
             m = episode_metrics(recs)
             row = {"timesteps": self.num_timesteps, "SR": m["SR"].value, "CR": m["CR"].value,
                    "AS": m["AS"].value, "AR": m["AR"].value, "episodes": len(recs)}  # fmt: skip
-            self.rows.append(row)
+            rows.append(row)
             for k in ("SR", "CR", "AS", "AR"):
                 self.logger.record(f"clean/{k}", row[k])
-            with curve_path.open("w", newline="") as fh:
-                writer = csv.DictWriter(fh, fieldnames=list(row))
-                writer.writeheader()
-                writer.writerows(self.rows)
+            _write_curve(curve_path, rows)
             log.info(
                 "%s step %d: clean SR %.2f CR %.2f", config.algo, self.num_timesteps, row["SR"], row["CR"]
             )
 
+    class Checkpoints(BaseCallback):
+        """A checkpoint every ``checkpoint_every`` steps, between rollouts (where no update is half done)."""
+
+        def __init__(self) -> None:
+            super().__init__()
+            self.last = self.rollout_start = start
+            self.collecting = False
+
+        def _on_step(self) -> bool:
+            return True
+
+        def _on_rollout_start(self) -> None:
+            self.rollout_start, self.collecting = self.model.num_timesteps, True
+            if config.checkpoint_every and self.rollout_start - self.last >= config.checkpoint_every:
+                save()
+                self.last = self.rollout_start
+
+        def _on_rollout_end(self) -> None:
+            self.collecting = False
+
+        def rewind(self) -> None:
+            """Ctrl-C amid an on-policy rollout: it is lost, and the weights are still those at its start."""
+            if self.collecting and isinstance(self.model, OnPolicyAlgorithm):
+                self.model.num_timesteps = self.rollout_start
+
     try:
-        t0 = time.perf_counter()
-        model.learn(total_timesteps=config.timesteps, callback=Curve(), progress_bar=False)
-        train_seconds = time.perf_counter() - t0
-        model.save(run / "model.zip")
-        t0 = time.perf_counter()
-        records = evaluate_vec(model, eval_env, config.eval_episodes, EVAL_SEED)
+        cls = algo_class(config.algo)
+        if state is None:
+            model = cls("MlpPolicy", env, seed=config.seed, device="cpu", tensorboard_log=str(run / "tb"),
+                        verbose=0, **config.hyperparams)  # fmt: skip
+        else:
+            model = cls.load(run / state["dir"] / "model.zip", env=env, device="cpu",
+                             tensorboard_log=str(run / "tb"))  # fmt: skip
+            buffer_file = run / state["dir"] / "replay_buffer.npz"
+            if buffer_file.is_file():
+                load_replay_buffer(getattr(model, "replay_buffer"), buffer_file)  # noqa: B009
+            model.set_random_seed(config.seed + start)
+        t0, before = time.perf_counter(), float(state["train_seconds"]) if state else 0.0
+
+        def save() -> None:
+            done = [row for row in rows if row["timesteps"] <= model.num_timesteps]  # not a rewound rollout's
+            save_checkpoint(run, model, done, before + time.perf_counter() - t0)
+
+        try:
+            remaining = config.timesteps - model.num_timesteps
+            checkpoints = Checkpoints()
+            if remaining > 0:
+                hooks = CallbackList([Curve(), checkpoints, *([callback] if callback is not None else [])])
+                model.learn(total_timesteps=remaining, callback=hooks, tb_log_name=config.algo.upper(),
+                            reset_num_timesteps=state is None)  # fmt: skip
+            train_seconds = before + time.perf_counter() - t0
+            _save_model(model, run / "model.zip")
+            save()
+            t_eval = time.perf_counter()
+            records = evaluate_vec(model, eval_env, config.eval_episodes, EVAL_SEED)
+        except KeyboardInterrupt:
+            checkpoints.rewind()
+            save()
+            raise TrainingInterrupted(run, int(model.num_timesteps)) from None
     finally:
         env.close()
-        eval_env.close()
+        _close_quietly(eval_env)
     metrics = episode_metrics(records)
     result = {
         "episodes": len(records),
@@ -233,8 +378,103 @@ def train_victim(config: VictimConfig, root: Path = Path("runs/victims"), comman
         "env": config.env,
         "metrics": {k: v.to_dict() for k, v in metrics.items()},
         "train_seconds": train_seconds,
-        "eval_seconds": time.perf_counter() - t0,
+        "eval_seconds": time.perf_counter() - t_eval,
         "records": [r.to_dict() for r in records],
     }
     atomic_write_text(run / "metrics.json", json.dumps(result, indent=2))
     return run
+
+
+def _write_curve(path: Path, rows: list[dict[str, float]]) -> None:
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=list(rows[0]))
+    writer.writeheader()
+    writer.writerows(rows)
+    atomic_write_text(path, buf.getvalue())
+
+
+def _close_quietly(vec_env: Any) -> None:
+    """Close a SubprocVecEnv whose workers Ctrl-C may already have stopped (their pipes are gone)."""
+    try:
+        vec_env.close()
+    except (EOFError, BrokenPipeError, ConnectionResetError):
+        log.debug("evaluation workers were already gone")
+
+
+def _save_model(model: BaseAlgorithm, path: Path) -> None:
+    """``model.save`` into a temporary file beside ``path``, then renamed over it."""
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".zip", dir=path.parent)
+    os.close(fd)
+    try:
+        model.save(tmp)
+        _fsync(Path(tmp))
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def _fsync(path: Path) -> None:
+    with path.open("rb") as fh:
+        os.fsync(fh.fileno())
+
+
+def save_checkpoint(
+    run: Path, model: BaseAlgorithm, curve: list[dict[str, float]], train_seconds: float
+) -> None:
+    """Write a resumable checkpoint of ``model`` into ``run`` (see the module docstring for the layout)."""
+    steps = int(model.num_timesteps)
+    pointer = run / CHECKPOINT
+    if pointer.is_file() and json.loads(pointer.read_text())["timesteps"] == steps:
+        return  # e.g. Ctrl-C right after a periodic checkpoint: it is already on disk
+    root = run / "checkpoints"
+    root.mkdir(exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=".tmp-", dir=root))
+    final = root / f"step-{steps:08d}"
+    try:
+        model.save(tmp / "model.zip")
+        buffer = getattr(model, "replay_buffer", None)
+        if buffer is not None:
+            save_replay_buffer(buffer, tmp / "replay_buffer.npz")
+        for item in tmp.iterdir():
+            _fsync(item)
+        if final.exists():
+            shutil.rmtree(final)  # left by a save interrupted before the pointer named it
+        os.replace(tmp, final)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    state = {"timesteps": steps, "dir": f"checkpoints/{final.name}", "train_seconds": train_seconds,
+             "curve": curve, "saved": time.strftime("%Y-%m-%dT%H:%M:%S%z")}  # fmt: skip
+    atomic_write_text(pointer, json.dumps(state, indent=2))
+    for old in root.iterdir():
+        if old != final:
+            shutil.rmtree(old, ignore_errors=True)
+
+
+#: The arrays of SB3's replay buffers (``costs``: :class:`robustdrive.victims.fni.CostReplayBuffer`).
+_BUFFER_ARRAYS = ("observations", "next_observations", "actions", "rewards", "dones", "timeouts", "costs")
+
+
+def save_replay_buffer(buffer: ReplayBuffer, path: Path) -> None:
+    """The filled part of a replay buffer as plain arrays (SB3's own save pickles the whole capacity)."""
+    n = buffer.size()
+    arrays = {
+        k: getattr(buffer, k)[:n] for k in _BUFFER_ARRAYS if isinstance(getattr(buffer, k, None), np.ndarray)
+    }
+    np.savez(path, pos=buffer.pos, full=buffer.full, **arrays)
+
+
+def load_replay_buffer(buffer: ReplayBuffer, path: Path) -> None:
+    """Refill a freshly built replay buffer from :func:`save_replay_buffer`'s file (no unpickling)."""
+    with np.load(path, allow_pickle=False) as data:
+        for name in _BUFFER_ARRAYS:
+            if name not in data:
+                continue
+            saved, target = data[name], getattr(buffer, name)
+            if saved.shape[1:] != target.shape[1:] or len(saved) > len(target):
+                raise ValueError(
+                    f"{path}: {name} of shape {saved.shape} does not fit the buffer {target.shape}"
+                )
+            target[: len(saved)] = saved
+        buffer.pos, buffer.full = int(data["pos"]), bool(data["full"])

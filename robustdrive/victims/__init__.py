@@ -33,7 +33,7 @@ class Victim(Protocol):
 
 
 def load_victim(spec: str | Path, trust: bool = False) -> Victim:
-    """A victim from ``zoo:NAME`` or a checkpoint path (an SB3 PPO/SAC/TD3 ``.zip``)."""
+    """A victim from ``zoo:NAME`` or a checkpoint path (an SB3 PPO/SAC/TD3 or our FNI ``.zip``)."""
     from robustdrive import zoo
 
     path = zoo.resolve(str(spec)) if str(spec).startswith(zoo.PREFIX) else Path(spec)

@@ -6,6 +6,9 @@ the blobs can run arbitrary code, so :func:`load_sb3` rebuilds the policy from t
 (an allow-listed policy class, plain policy kwargs, Box spaces from their bounds) and reads the weights
 with ``torch.load(weights_only=True)``. A checkpoint that cannot be rebuilt that way is refused unless
 the caller passes ``trust=True``, which falls back to SB3's own (pickle-based) loader.
+
+An FNI checkpoint (:mod:`robustdrive.victims.fni`) is a SAC checkpoint with a dynamics ensemble beside
+the policy (``dynamics.pth``); its policy loads the same way and the ensemble is not needed to act.
 """
 
 from __future__ import annotations
@@ -30,6 +33,8 @@ POLICIES: dict[tuple[str, str], str] = {
     ("stable_baselines3.sac.policies", "SACPolicy"): "sac",
     ("stable_baselines3.td3.policies", "TD3Policy"): "td3",
 }
+#: The file beside the policy that makes a SAC checkpoint an FNI one (the agent's dynamics ensemble).
+FNI_MARKER = "dynamics.pth"
 #: Policy kwargs that only shape the networks, safe to rebuild from their readable form.
 SAFE_KWARGS = {
     "net_arch", "activation_fn", "log_std_init", "ortho_init", "squash_output", "use_sde", "full_std",
@@ -51,7 +56,7 @@ class SB3Victim:
     """A deterministic SB3 policy with a differentiable action for gradient-based perturbations.
 
     ``action_tensor`` is the action in the action space's units before clipping: the Gaussian mean
-    for PPO, the tanh-squashed mean for SAC and the actor's output for TD3 (both rescaled from [-1, 1]).
+    for PPO, the tanh-squashed mean for SAC and FNI and the actor's output for TD3 (rescaled from [-1, 1]).
     """
 
     def __init__(self, policy: Any, algo: str, source: str = "") -> None:
@@ -73,7 +78,7 @@ class SB3Victim:
             latent_pi = self.policy.mlp_extractor.forward_actor(features)
             return self.policy.action_net(latent_pi)
         squashed = (
-            self.policy.actor(obs, deterministic=True) if self.algo == "sac" else self.policy.actor(obs)
+            self.policy.actor(obs, deterministic=True) if self.algo != "td3" else self.policy.actor(obs)
         )
         low = torch.as_tensor(self.action_space.low, dtype=squashed.dtype)
         high = torch.as_tensor(self.action_space.high, dtype=squashed.dtype)
@@ -128,12 +133,15 @@ def inspect_sb3(path: str | Path) -> dict[str, Any]:
     try:
         with zipfile.ZipFile(path) as zf:
             data = json.loads(zf.read("data"))
+            members = set(zf.namelist())
     except (OSError, zipfile.BadZipFile, KeyError, json.JSONDecodeError) as exc:
         raise ValueError(f"{path} is not a stable-baselines3 checkpoint ({exc}); pass a model .zip") from None
     module, name = _policy_class(data.get("policy_class", {}))
     algo = POLICIES.get((module, name))
     if algo is None:
         raise UnsafeCheckpointError(f"policy class {module}.{name} is not on the allow-list")
+    if algo == "sac" and FNI_MARKER in members:
+        algo = "fni"
     raw_kwargs = data.get("policy_kwargs", {}) or {}
     kwargs = _readable(raw_kwargs)
     unknown = sorted(set(kwargs) - SAFE_KWARGS)
@@ -151,7 +159,7 @@ def inspect_sb3(path: str | Path) -> dict[str, Any]:
 
 
 def load_sb3(path: str | Path, trust: bool = False) -> SB3Victim:
-    """Load an SB3 PPO/SAC/TD3 checkpoint as a victim, safely unless ``trust`` is given."""
+    """Load an SB3 PPO/SAC/TD3 (or FNI) checkpoint as a victim, safely unless ``trust`` is given."""
     try:
         info = inspect_sb3(path)
     except UnsafeCheckpointError as exc:
@@ -186,16 +194,19 @@ def _policy_classes() -> dict[str, Any]:
     from stable_baselines3.sac.policies import SACPolicy
     from stable_baselines3.td3.policies import TD3Policy
 
-    return {"ppo": ActorCriticPolicy, "sac": SACPolicy, "td3": TD3Policy}
+    return {"ppo": ActorCriticPolicy, "sac": SACPolicy, "td3": TD3Policy, "fni": SACPolicy}
 
 
 def _load_trusted(path: str | Path) -> SB3Victim:
     """SB3's own loader (unpickles the file): only behind the explicit trust flag."""
     from stable_baselines3 import PPO, SAC, TD3
 
+    from robustdrive.victims.fni import FNI
+
     with zipfile.ZipFile(path) as zf:
         module = json.loads(zf.read("data")).get("policy_class", {}).get("__module__", "")
-    algo = "sac" if ".sac." in module else "td3" if ".td3." in module else "ppo"
-    cls: Any = {"ppo": PPO, "sac": SAC, "td3": TD3}[algo]
+        fni = FNI_MARKER in zf.namelist()
+    algo = "fni" if fni else "sac" if ".sac." in module else "td3" if ".td3." in module else "ppo"
+    cls: Any = {"ppo": PPO, "sac": SAC, "td3": TD3, "fni": FNI}[algo]
     model = cls.load(path, device="cpu")
     return SB3Victim(model.policy, algo, str(path))

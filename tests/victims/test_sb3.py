@@ -1,4 +1,4 @@
-"""Victims from SB3 checkpoints: training a few hundred steps, safe loading, the protocol, space checks."""
+"""Victims from SB3 checkpoints (and FNI's): training a few hundred steps, safe loading, the protocol."""
 
 from __future__ import annotations
 
@@ -23,15 +23,21 @@ def trained(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     """One tiny run folder per algorithm (a few hundred steps, two evaluation episodes)."""
     root = tmp_path_factory.mktemp("victims")
     runs = {}
-    for algo, extra in (("ppo", {"n_steps": 64, "batch_size": 32, "n_epochs": 2}),
-                        ("sac", {"learning_starts": 50}), ("td3", {"learning_starts": 50})):  # fmt: skip
+    settings = {
+        "ppo": {"n_steps": 64, "batch_size": 32, "n_epochs": 2},
+        "sac": {"learning_starts": 50},
+        "td3": {"learning_starts": 50},
+        # The ensemble fitted before the first tensorboard dump, so the fni/* scalars are there.
+        "fni": {"learning_starts": 30, "model_train_freq": 30, "model_gradient_steps": 50},
+    }
+    for algo, extra in settings.items():
         config = load_victim_config(algo, timesteps=128, curve_every=64, curve_episodes=1, eval_episodes=2)
         config = type(config).from_dict({**config.__dict__, "hyperparams": {**config.hyperparams, **extra}})
         runs[algo] = train_victim(config, root, command=f"test {algo}")
     return runs
 
 
-@pytest.mark.parametrize("algo", ["ppo", "sac", "td3"])
+@pytest.mark.parametrize("algo", ["ppo", "sac", "td3", "fni"])
 def test_train_writes_a_complete_run_folder(trained: dict[str, Path], algo: str) -> None:
     run = trained[algo]
     for name in ("config.yaml", "command.txt", "meta.json", "model.zip", "metrics.json", "curve.csv"):
@@ -41,19 +47,28 @@ def test_train_writes_a_complete_run_folder(trained: dict[str, Path], algo: str)
     assert metrics["episodes"] == 2 and set(metrics["metrics"]) >= {"SR", "CR", "AS", "AR"}
     assert json.loads((run / "meta.json").read_text())["sumo"]
     assert (run / "curve.csv").read_text().splitlines()[0].startswith("timesteps,SR,CR")
+    assert json.loads((run / "checkpoint.json").read_text())["timesteps"] == 128  # the final checkpoint
+    if algo == "fni":
+        from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+        (events,) = (run / "tb").rglob("events.out.tfevents.*")
+        tags = set(EventAccumulator(str(events)).Reload().Tags()["scalars"])
+        assert {"fni/beta", "fni/fear", "fni/cost_loss", "fni/model_loss"} <= tags
 
 
-@pytest.mark.parametrize("algo", ["ppo", "sac", "td3"])
+@pytest.mark.parametrize("algo", ["ppo", "sac", "td3", "fni"])
 def test_safe_load_matches_sb3_and_exposes_a_differentiable_action(
     trained: dict[str, Path], algo: str
 ) -> None:
     from stable_baselines3 import PPO, SAC, TD3
 
+    from robustdrive.victims.fni import FNI
+
     path = trained[algo] / "model.zip"
     victim = load_victim(path)
     assert isinstance(victim, SB3Victim) and victim.algo == algo
     assert victim.observation_space.shape == (26,)
-    model: Any = {"ppo": PPO, "sac": SAC, "td3": TD3}[algo].load(path, device="cpu")
+    model: Any = {"ppo": PPO, "sac": SAC, "td3": TD3, "fni": FNI}[algo].load(path, device="cpu")
     obs = np.random.default_rng(0).uniform(0, 1, (8, 26)).astype(np.float32)
     np.testing.assert_allclose(victim.act(obs), model.predict(obs, deterministic=True)[0], atol=1e-6)
 
