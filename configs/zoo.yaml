@@ -18,3 +18,9 @@ td3-paper:
   scenario: default
   seed: 0
   description: "the paper's TD3 settings (12k steps, SB3 defaults) on the paper's observation"
+fni-paper:
+  algo: fni
+  env: robustdrive/LeftTurn-v0
+  scenario: default
+  seed: 0
+  description: "the paper's FNI-RL (12k steps, SAC + fear of imagined crashes) on the paper's observation"
