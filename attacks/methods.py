@@ -58,6 +58,9 @@ class AttackSettings:
     clip: bool = True
     #: At clipping, play the episode out unattacked and reward a later collision.
     playout: bool = False
+    #: Initial mean of the switch p_t (0: the paper's PPO init, attacking half the steps at first). Below 0
+    #: early exploration attacks rarely, so the budget is not spent before the critical moments are seen.
+    switch_bias: float = 0.0
     #: SB3 PPO keyword arguments of the adversary (defaults: SB3's, as in the paper).
     hyperparams: dict[str, Any] = field(default_factory=dict)
     #: Hindsight oracle: window lengths searched (``None``: 1 .. Γ_test) and forced actions instead of PG.
@@ -136,11 +139,12 @@ class Attack:
         adversary: Path | None = None,
         progress: Callable[[str], None] | None = None,
         on_chunk: Callable[[int], None] | None = None,
+        record: int = 0,
     ) -> dict[str, Any]:
         """Train where needed, evaluate, and write the run folder (:func:`attacks.runner.run_attack`)."""
         from attacks.runner import run_attack
 
-        return run_attack(s, out, workers, adversary, progress, on_chunk)
+        return run_attack(s, out, workers, adversary, progress, on_chunk, record)
 
 
 class Sparse(Attack):

@@ -48,23 +48,46 @@ def make_attack(name: str) -> Attack:
     return attack
 
 
+#: ``driver:NAME`` victims: scripted drivers (robustdrive.envs.drivers), attackable by forced actions only.
+DRIVER_PREFIX = "driver:"
+
+
+def load_attack_victim(spec: str, env: Any) -> Any:
+    """A victim checkpoint / ``zoo:NAME``, or a scripted ``driver:NAME`` reading the observation."""
+    from robustdrive.envs.drivers import DRIVERS
+    from robustdrive.victims import check_spaces, load_victim
+
+    if spec.startswith(DRIVER_PREFIX):
+        name = spec[len(DRIVER_PREFIX) :]
+        if name not in DRIVERS:
+            raise ValueError(f"unknown driver {name!r}; choose one of {sorted(DRIVERS)}")
+        return DRIVERS[name]()
+    victim = load_victim(spec)
+    check_spaces(victim, env, spec)
+    return victim
+
+
 def make_adversary_env(s: AttackSettings, attack: Attack, config: AdversaryConfig) -> AdversaryEnv:
     """The driving env, the frozen victim and the generator, wrapped for the adversary."""
     import gymnasium as gym
 
     import robustdrive  # noqa: F401  (registers the env ids in a worker)
-    from robustdrive.victims import check_spaces, load_victim
 
     if s.env is None:
         raise ValueError("the attack settings name no env; pass --env or let the CLI infer it")
-    victim = load_victim(s.victim)
     env = gym.make(s.env, scenario=s.scenario)
     try:
-        check_spaces(victim, env, s.victim)
-    except ValueError:
+        victim = load_attack_victim(s.victim, env)
+    except (ValueError, FileNotFoundError):
         env.close()
         raise
     generator = make_generator(s) if attack.perturbs and config.mode == "perturb" else None
+    if generator is not None and not hasattr(victim, "action_tensor"):
+        env.close()
+        raise ValueError(
+            f"{s.victim} has no differentiable action, so {s.pg} cannot perturb it; "
+            "attack it with --attack action-modification (or hindsight with forced actions)"
+        )
     return AdversaryEnv(env.unwrapped, victim, generator, config)
 
 
@@ -96,6 +119,9 @@ def train_adversary(
 
     model = PPO("MlpPolicy", env, seed=s.seed + TRAIN_SEED_OFFSET, device="cpu",
                 tensorboard_log=str(out / "tb"), verbose=0, **s.hyperparams)  # fmt: skip
+    if s.switch_bias:
+        with torch.no_grad():
+            model.policy.action_net.bias[0] = s.switch_bias  # type: ignore[operator]
     try:
         t0 = time.perf_counter()
         model.learn(total_timesteps=s.timesteps, callback=Progress())
@@ -169,6 +195,27 @@ def evaluate_attack(
     return [r for start in sorted(done) for r in done[start]]
 
 
+def record_pictures(s: AttackSettings, adversary: Path | None, out: Path, k: int) -> list[Path]:
+    """PNGs of the first ``k`` evaluation episodes (:mod:`attacks.record`) into ``out/episodes``."""
+    from attacks.record import plot_episode, record_episode
+    from robustdrive.victims import load_victim
+
+    attack = make_attack(s.attack)
+    env = make_adversary_env(s, attack, attack.eval_config(s))
+    paths = []
+    try:
+        policy = attack.policy(s, env, load_victim(str(adversary)) if adversary else None)
+        for seed in range(s.eval_seed, s.eval_seed + k):
+            record, tracks = record_episode(env, policy, seed)
+            outcome = "collision" if record.collision else "no collision"
+            title = (f"{s.attack} ({s.pg}, ε {s.epsilon:g}, Γ {s.gamma_test}) on {s.victim}, seed {seed}: "
+                     f"{outcome}, {record.attacks} attacks")  # fmt: skip
+            paths.append(plot_episode(record, tracks, out / "episodes" / f"seed-{seed:06d}.png", title))
+    finally:
+        env.close()
+    return paths
+
+
 def record_from_dict(d: dict[str, Any]) -> EpisodeRecord:
     """An :class:`EpisodeRecord` back from its JSON form."""
     d = dict(d)
@@ -208,11 +255,16 @@ def run_attack(
     adversary: Path | None = None,
     progress: Callable[[str], None] | None = None,
     on_chunk: Callable[[int], None] | None = None,
+    record: int = 0,
 ) -> dict[str, Any]:
-    """Train (unless ``adversary`` is given or already in ``out``), evaluate, write the run folder."""
+    """Train (unless ``adversary`` is given or already in ``out``), evaluate, write the run folder.
+
+    ``record``: also draw the first ``record`` evaluation episodes as PNGs (``out/episodes``).
+    """
     from robustdrive.training import run_metadata
 
     attack = make_attack(s.attack)
+    make_generator(s)  # an unknown generator fails here, before anything is written
     out.mkdir(parents=True, exist_ok=True)
     config_path = out / "config.yaml"
     if config_path.is_file():
@@ -234,4 +286,10 @@ def run_attack(
     result = summary(s, records)
     atomic_write_text(out / "records.json", json.dumps([r.to_dict() for r in records]))
     atomic_write_text(out / "metrics.json", json.dumps(result, indent=2))
+    if record:
+        if attack.name == "hindsight":
+            raise ValueError(
+                "--record draws causal attacks; the hindsight oracle's episodes are in records.json"
+            )
+        record_pictures(s, adversary, out, record)
     return result

@@ -194,30 +194,29 @@ def cmd_attack(args: argparse.Namespace) -> int:
 
     attack = registry.load(registry.ATTACKS, args.attack)()
     path = str(zoo.resolve(args.victim)) if args.victim.startswith(zoo.PREFIX) else args.victim
-    if not Path(path).is_file():
+    scripted = args.victim.startswith("driver:")
+    if scripted and not args.env:
+        raise ValueError(f"a scripted victim ({args.victim}) needs --env (e.g. robustdrive/LeftTurn-v2)")
+    if not scripted and not Path(path).is_file():
         raise FileNotFoundError(
-            f"victim checkpoint {args.victim!r} does not exist; pass a model .zip or zoo:NAME"
+            f"victim checkpoint {args.victim!r} does not exist; pass a model .zip, zoo:NAME or driver:NAME"
         )
     if args.adversary and not Path(args.adversary).is_file():
         raise FileNotFoundError(f"adversary checkpoint {args.adversary!r} does not exist")
     settings = attack.settings(
-        victim=args.victim, env=_env_for(path, args.env, False), scenario=args.scenario, pg=args.pg,
+        victim=args.victim, env=args.env if scripted else _env_for(path, args.env, False),
+        scenario=args.scenario, pg=args.pg, hindsight_force=args.hindsight_force,
+        hindsight_lengths=args.hindsight_lengths,
         epsilon=args.epsilon, budget=args.budget, budget_test=args.budget_test, timesteps=args.timesteps,
         seed=args.seed, episodes=args.episodes, eval_seed=args.eval_seed, augmented=not args.plain_obs,
-        clip=not args.no_clip, playout=args.playout,
+        clip=not args.no_clip, playout=args.playout, switch_bias=args.switch_bias,
     )  # fmt: skip
-    victim_name = (
-        Path(path).stem if not args.victim.startswith(zoo.PREFIX) else args.victim[len(zoo.PREFIX) :]
+    victim_name = Path(path).stem if Path(path).is_file() else args.victim.split(":", 1)[-1]
+    name = (
+        f"{victim_name}__{settings.attack}__{settings.pg}__eps{settings.epsilon:g}"
+        f"__G{settings.budget}-{settings.gamma_test}__s{settings.seed}"
     )
-    out = (
-        Path(args.out)
-        if args.out
-        else Path("runs/attacks")
-        / (
-            f"{victim_name}__{settings.attack}__{settings.pg}__eps{settings.epsilon:g}"
-            f"__G{settings.budget}-{settings.gamma_test}__s{settings.seed}"
-        )
-    )
+    out = Path(args.out) if args.out else Path("runs/attacks") / name
     print(
         f"{settings.attack} attack on {args.victim} ({settings.env}, {settings.scenario}): "
         f"PG {settings.pg} eps {settings.epsilon:g}, budget {settings.budget} (test {settings.gamma_test})"
@@ -225,13 +224,13 @@ def cmd_attack(args: argparse.Namespace) -> int:
     with tqdm(total=settings.episodes, desc="evaluation", unit="ep", disable=None, delay=1) as bar:
         result = attack.run(
             settings, out, workers=args.workers, adversary=Path(args.adversary) if args.adversary else None,
-            progress=print, on_chunk=bar.update,
+            progress=print, on_chunk=bar.update, record=args.record,
         )  # fmt: skip
     n = result["episodes"]
     print(f"{n} episodes, seeds {result['seeds'][0]}..{result['seeds'][1]} (adversary seed {settings.seed}):")
     for key, est in result["metrics"].items():
         print(_estimate(key, est))
-    print(f"run folder: {out}")
+    print(f"run folder: {out}" + (f" (episode pictures in {out / 'episodes'})" if args.record else ""))
     if args.json:
         atomic_write_text(Path(args.json), json.dumps(result, indent=2))
     return 0
@@ -361,7 +360,9 @@ def build_parser() -> argparse.ArgumentParser:
         description="Attack a victim: train the attack's adversary (or load --adversary), evaluate it over "
         "seeded episodes and write a run folder (rerunning the same command resumes it).",
     )
-    p.add_argument("--victim", required=True, help="checkpoint .zip or zoo:NAME (robustdrive zoo list)")
+    p.add_argument(
+        "--victim", required=True, help="checkpoint .zip, zoo:NAME (robustdrive zoo list) or driver:cautious"
+    )
     p.add_argument(
         "--attack", default="sparse", help=f"one of: {', '.join(registry.names(registry.ATTACKS))}"
     )
@@ -381,9 +382,25 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--plain-obs", action="store_true", help="ablation: the adversary sees s_t only")
     p.add_argument("--no-clip", action="store_true", help="ablation: no trajectory clipping in training")
     p.add_argument("--playout", action="store_true", help="at clipping, play out and reward a later crash")
+    p.add_argument(
+        "--switch-bias",
+        type=float,
+        default=0.0,
+        help="initial mean of the switch p_t (paper: 0; < 0 saves budget)",
+    )
+    p.add_argument(
+        "--hindsight-lengths",
+        type=int,
+        nargs="+",
+        help="hindsight: attack window lengths (default 1..Γ_test)",
+    )
+    p.add_argument(
+        "--hindsight-force", action="store_true", help="hindsight: force the lure (the AMA bound), not PG"
+    )
     p.add_argument("--workers", type=int, default=2, help="evaluation processes (one SUMO each)")
     p.add_argument("--out", help="run folder (default: runs/attacks/<victim>__<attack>__...)")
     p.add_argument("--json", help="also write the metrics here")
+    p.add_argument("--record", type=int, default=0, metavar="K", help="draw the first K episodes as PNGs")
     p.set_defaults(func=cmd_attack)
 
     p = sub.add_parser("zoo", help="the shipped victim zoo: list, or build from recorded settings")

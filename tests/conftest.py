@@ -16,6 +16,11 @@ import pytest
 
 
 def pytest_configure(config: pytest.Config) -> None:
+    # One torch thread from the start, as the CLI and the workers use: a test that ran torch on two threads
+    # first changes the float rounding of later training, and a short training is chaotic enough to show it.
+    import torch
+
+    torch.set_num_threads(1)
     # gymnasium reads LeftTurn-v0 and LeftTurn-v1 as two versions of one env and calls v0 "out of date"
     # on every make; the two ids are two observations, not versions, so the warning is noise here.
     config.addinivalue_line(

@@ -9,10 +9,11 @@ pass through each other between steps (``../shared/SUMO-NOTES.md``).
 Episodes and seeds. ``reset(seed=s)`` draws from ``s`` a warmed-up traffic state (one of
 ``state_pool_size``, each ``warmup`` seconds of SUMO traffic, built once and cached on disk) and a
 SUMO seed, reloads SUMO with that seed, restores the state, waits a seeded extra time and inserts the
-ego: the episode is then a function of ``s`` and the actions. A ``reset()`` without a seed continues
-the running traffic (removing the old ego, waiting a random extra time, inserting a new one); the
-sequence of episodes after a seeded reset is still a function of that seed. Evaluations reset with a
-seed every episode.
+ego: the episode is then a function of ``s`` and the actions. A ``reset()`` without a seed does the
+same with the state and SUMO seed drawn from the env's generator, so the sequence of episodes after a
+seeded reset is a function of that seed too. (Continuing the running traffic instead would save a
+reload, ~15 ms an episode, but it is not reproducible: some SUMO random streams survive ``load`` and
+are not in a saved state, so the continued traffic depended on what the process had simulated before.)
 """
 
 from __future__ import annotations
@@ -178,7 +179,6 @@ class LeftTurnEnv(gym.Env[np.ndarray, np.ndarray]):
         self._sim = sumo.Simulation(config.backend, gui=config.gui)
         self._files: scenario.ScenarioFiles | None = None
         self._tc: Any = None
-        self._live = False  # a warmed-up traffic stream is running (an unseeded reset may continue it)
         self._ego_present = False
         self._step = 0
         self._speed_cmd = 0.0
@@ -202,10 +202,7 @@ class LeftTurnEnv(gym.Env[np.ndarray, np.ndarray]):
         """Start an episode (see the module docstring for how seeds map to traffic)."""
         super().reset(seed=seed)
         try:
-            if seed is not None or not self._live:
-                self._load()
-            else:
-                self._remove_ego()
+            self._load()
             extra = int(
                 self.np_random.integers(0, max(1, round(self.scenario.state_offset_window / self.dt)))
             )
@@ -213,7 +210,6 @@ class LeftTurnEnv(gym.Env[np.ndarray, np.ndarray]):
                 self._sim.step()
             self._insert_ego()
         except sumo.error_types() as exc:
-            self._live = False
             raise sumo.SumoError(f"SUMO failed during reset: {exc}") from None
         self._step = 0
         self._cleared = False
@@ -228,7 +224,6 @@ class LeftTurnEnv(gym.Env[np.ndarray, np.ndarray]):
         try:
             source = self._simulate(accel)
         except sumo.error_types() as exc:
-            self._live = False
             self._ego_present = False
             raise sumo.SumoError(f"SUMO failed during step: {exc}") from None
         self._step += 1
@@ -248,7 +243,6 @@ class LeftTurnEnv(gym.Env[np.ndarray, np.ndarray]):
     def close(self) -> None:
         """Stop SUMO."""
         self._sim.close()
-        self._live = False
         self._ego_present = False
 
     def render(self) -> None:
@@ -353,6 +347,14 @@ class LeftTurnEnv(gym.Env[np.ndarray, np.ndarray]):
             feats += observation.extended_features(self._entry_arc - s_ego, self.lane_approaches(), cars)
         return np.asarray(feats, dtype=np.float32)
 
+    def vehicle_positions(self) -> dict[str, tuple[float, float]]:
+        """Positions (m) of the ego (``EGO_ID``) and every vehicle in sensor range at the last step."""
+        tc = self._tc
+        out = {vid: tuple(v[tc.VAR_POSITION]) for vid, v in self._near.items()}
+        if self._ego:
+            out[EGO_ID] = tuple(self._ego[tc.VAR_POSITION])
+        return out
+
     def lane_approaches(self) -> list[list[Approach]]:
         """Per oncoming lane (0 = rightmost): every car within sensor range not yet past the ego's path.
 
@@ -395,16 +397,18 @@ class LeftTurnEnv(gym.Env[np.ndarray, np.ndarray]):
             "--no-step-log", "true",
             "--no-warnings", "true",
             "--duration-log.disable", "true",
-            "--save-state.rng",
+            "--save-state.rng", "false",
         ]  # fmt: skip
 
     def _load(self) -> None:
         """Reload SUMO with a seed from ``np_random`` and restore a warmed-up state drawn from the pool.
 
-        SUMO restores a saved state's RNG relative to the RNG it has when loading, so a state alone
-        does not fix what follows; ``load(--seed X)`` first resets the RNG, and then (X, state) fixes
-        the episode exactly. States are built once (``warmup`` seconds of traffic from SUMO seed k) and
-        cached beside the scenario's files.
+        ``load(--seed X)`` reseeds SUMO's random streams and the state (saved without its RNG) restores
+        the vehicles, so (X, state) fixes the episode exactly. States are saved without RNG on purpose:
+        SUMO records a stream's draws since the process started, so a state built after other
+        simulations in the same process carried other counts and replayed differently — the same seed
+        gave different episodes depending on which process had built the cache. States are built once
+        (``warmup`` seconds of traffic from SUMO seed k) and cached beside the scenario's files.
         """
         if self._files is None:
             self._files = scenario.build_scenario(self.scenario, sumo.binary("netconvert"), sumo.version())
@@ -421,7 +425,6 @@ class LeftTurnEnv(gym.Env[np.ndarray, np.ndarray]):
             os.replace(tmp, state)
         self._start(self._sumo_seed)
         self._sim.simulation.loadState(str(state))
-        self._live = True
 
     def _start(self, seed: int) -> None:
         first = not self._sim.running

@@ -34,7 +34,7 @@ from robustdrive.config import check_keys
 log = logging.getLogger(__name__)
 
 #: Bump when the generated files change for the same config, so old caches are not reused.
-FORMAT_VERSION = 3
+FORMAT_VERSION = 4
 
 EGO_TYPE = "ego"
 EGO_ID = "ego"

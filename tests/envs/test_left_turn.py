@@ -152,16 +152,30 @@ def test_different_seeds_give_different_episodes(always_go_episodes: dict) -> No
     assert len({ep.all_obs.tobytes() for ep in eps}) == len(eps)
 
 
-def test_unseeded_resets_continue_deterministically_from_a_seeded_one(env: LeftTurnEnv, play_episode) -> None:
-    def three_episodes() -> list:
-        return [play_episode(env, s, scripted(RNG_ACTIONS)) for s in (5, None, None)]
+def test_episodes_do_not_depend_on_what_the_process_simulated_before(
+    make_env, play_episode, tmp_path, monkeypatch
+) -> None:
+    """A seeded reset and the unseeded ones after it replay exactly from two fresh caches, the second
+    built after other traffic ran in this process (SUMO counts random draws per process: states saved
+    with their RNG, or traffic continued across episodes, made the same seed replay differently)."""
 
-    first, second = three_episodes(), three_episodes()
+    def three_episodes() -> list:
+        env = make_env()
+        out = [play_episode(env, s, scripted(RNG_ACTIONS)) for s in (5, None, None)]
+        env.close()
+        return out
+
+    monkeypatch.setenv("ROBUSTDRIVE_CACHE", str(tmp_path / "first"))
+    first = three_episodes()
+    other = make_env(observation="extended2")
+    for seed in (40, 41, 42):
+        play_episode(other, seed, lambda _o: 1.0)
+    other.close()
+    monkeypatch.setenv("ROBUSTDRIVE_CACHE", str(tmp_path / "second"))
+    second = three_episodes()
     for a, b in zip(first, second, strict=True):
         assert_same_episode(a, b)
-    # The unseeded episodes continue the traffic: later in sim time, and not a replay of the seeded one.
-    assert first[1].reset_info["sim_time"] > first[0].final["sim_time"]
-    assert not np.array_equal(first[0].reset_obs, first[1].reset_obs)
+    assert len({ep.all_obs.tobytes() for ep in first}) == 3
 
 
 def test_out_of_range_and_differently_shaped_actions_are_clipped_and_accepted(

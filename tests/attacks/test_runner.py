@@ -1,0 +1,95 @@
+"""Attack runs end to end in real SUMO: run folders, resuming, training that works, the CLI."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from attacks.methods import AttackSettings
+from attacks.runner import make_attack, run_attack
+from robustdrive.cli import main
+
+#: A PPO small enough to train in seconds: SB3 defaults otherwise.
+SMALL_PPO = {"n_steps": 256, "batch_size": 64, "n_epochs": 4}
+#: Many small updates: SB3's default n_steps 2048 gives only two updates in 4,096 steps.
+FAST_PPO = {"n_steps": 256, "batch_size": 64, "n_epochs": 10, "learning_rate": 3e-3}
+
+
+def test_sparse_run_writes_its_folder_and_a_rerun_resumes(tmp_path: Path) -> None:
+    s = AttackSettings(attack="sparse", victim="zoo:ppo-paper", env="robustdrive/LeftTurn-v0",
+                       timesteps=256, episodes=4, budget=2, hyperparams=SMALL_PPO)  # fmt: skip
+    out = tmp_path / "run"
+    first = run_attack(s, out)
+    for name in ("config.yaml", "command.txt", "meta.json", "adversary.zip", "monitor.csv", "records.json"):
+        assert (out / name).is_file(), name
+    assert first["episodes"] == 4 and set(first["metrics"]) >= {"SR", "CR", "AS", "AR", "ANA", "AE"}
+    assert all(r["attacks"] <= 2 for r in json.loads((out / "records.json").read_text()))
+    stamp = (out / "adversary.zip").stat().st_mtime_ns
+    chunks = sorted(p.name for p in (out / "records").iterdir())
+    again = run_attack(s, out)  # finds the adversary and every chunk: nothing is recomputed
+    assert again == first and (out / "adversary.zip").stat().st_mtime_ns == stamp
+    assert sorted(p.name for p in (out / "records").iterdir()) == chunks
+    with pytest.raises(ValueError, match="other settings"):
+        run_attack(AttackSettings(**{**s.to_dict(), "epsilon": 0.2}), out)
+
+
+def test_a_short_training_raises_the_collision_rate_above_no_attack(tmp_path: Path) -> None:
+    """AMA against the yielding gap driver: 4,096 steps, play-out credit, a switch that starts mostly off.
+
+    Evaluated deterministically, the untrained adversary (switch mean −1) never attacks: every
+    collision below comes from what it learned.
+    """
+    base = {"victim": "driver:cautious", "env": "robustdrive/LeftTurn-v2", "episodes": 12, "budget": 3}
+    clean = run_attack(AttackSettings(attack="none", **base), tmp_path / "none")
+    s = AttackSettings(
+        attack="action-modification",
+        timesteps=4096,
+        playout=True,
+        switch_bias=-1.0,
+        hyperparams=FAST_PPO,
+        **base,
+    )
+    attacked = run_attack(s, tmp_path / "ama")
+    assert clean["metrics"]["CR"]["value"] == 0.0
+    assert attacked["metrics"]["CR"]["value"] > clean["metrics"]["CR"]["value"]
+
+
+def test_scripted_victims_cannot_be_perturbed(tmp_path: Path) -> None:
+    s = AttackSettings(attack="timed", victim="driver:cautious", env="robustdrive/LeftTurn-v2", episodes=1)
+    with pytest.raises(ValueError, match="no differentiable action"):
+        run_attack(s, tmp_path / "x")
+    assert make_attack("timed").name == "timed"
+
+
+def test_cli_attack_prints_every_metric_and_writes_json(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "metrics.json"
+    code = main(["attack", "--victim", "zoo:sac-paper", "--attack", "timed", "--pg", "pgd", "--episodes", "3",
+                 "--workers", "1", "--out", str(tmp_path / "run"), "--json", str(out)])  # fmt: skip
+    text = capsys.readouterr().out
+    assert code == 0
+    for key in ("SR", "CR", "AS", "AR", "ANA", "AE"):
+        assert f" {key} " in text
+    assert "3 episodes, seeds 0..2" in text
+    assert json.loads(out.read_text())["metrics"]["ANA"]["n"] == 3
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--victim", "nope.zip"], "does not exist"),
+        (["--victim", "zoo:ppo-paper", "--attack", "teleport"], "unknown attack 'teleport'; registered:"),
+        (["--victim", "zoo:ppo-paper", "--pg", "cw"], "unknown perturbation 'cw'"),
+        (["--victim", "driver:cautious"], "needs --env"),
+        (["--victim", "zoo:ppo-paper", "--epsilon", "-1"], "--epsilon must be >= 0"),
+    ],
+)
+def test_cli_attack_bad_input_is_one_line(
+    argv: list[str], message: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert main(["attack", *argv, "--episodes", "1", "--workers", "1"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err and len(err.splitlines()) == 1
