@@ -3,7 +3,7 @@
 No causal adversary can beat it: it solves the paper's Eq. (2) per episode by search. Seeded episodes
 replay exactly (``reset(seed)`` restores the same SUMO state and RNG), so the oracle replays an episode
 once per candidate schedule — start step × window length × lure (the corners of the action box) — with
-the real perturbation generator (or, with ``hindsight_force``, the forced action: the AMA bound).
+the real perturbation generator (or, with ``force``, the forced action: the AMA bound).
 Candidates are tried in order of attacks spent, then start step, and the first that makes the victim
 collide is kept: the fewest attacks that suffice, and the earliest critical moment. An episode whose
 victim collides unattacked needs no attack; one that no schedule breaks is reported unattacked.
@@ -35,8 +35,7 @@ class Hindsight(Attack):
 
     def eval_config(self, s: AttackSettings) -> AdversaryConfig:
         """Unclipped, budget Γ_test; perturbations, or forced actions for the AMA bound."""
-        mode = "force" if s.hindsight_force else "perturb"
-        return AdversaryConfig(budget=s.gamma_test, mode=mode, clip=False)
+        return AdversaryConfig(budget=s.gamma_test, mode="force" if s.force else "perturb", clip=False)
 
     def policy(self, s: AttackSettings, env: Any, adversary: Any | None) -> DecisionPolicy:
         """The clean run (the search builds its own schedules)."""

@@ -63,9 +63,11 @@ class AttackSettings:
     switch_bias: float = 0.0
     #: SB3 PPO keyword arguments of the adversary (defaults: SB3's, as in the paper).
     hyperparams: dict[str, Any] = field(default_factory=dict)
-    #: Hindsight oracle: window lengths searched (``None``: 1 .. Γ_test) and forced actions instead of PG.
+    #: Execute the lure instead of perturbing the observation (the AMA version of any attack; needs no
+    #: gradient, so it also attacks scripted drivers). ``action-modification`` always forces.
+    force: bool = False
+    #: Hindsight oracle: window lengths searched (``None``: 1 .. Γ_test).
     hindsight_lengths: tuple[int, ...] | None = None
-    hindsight_force: bool = False
 
     def __post_init__(self) -> None:
         if self.epsilon < 0:
@@ -97,6 +99,10 @@ class AttackSettings:
         return out
 
 
+def _mode(s: AttackSettings) -> str:
+    return "force" if s.force else "perturb"
+
+
 class Attack:
     """An attack method: its training env (if it learns) and its evaluation env and policy."""
 
@@ -113,7 +119,8 @@ class Attack:
 
     def train_config(self, s: AttackSettings) -> AdversaryConfig:
         """The AdversaryEnv the adversary trains in."""
-        return AdversaryConfig(budget=s.budget, augmented=s.augmented, clip=s.clip, playout=s.playout)
+        return AdversaryConfig(budget=s.budget, mode=_mode(s), augmented=s.augmented, clip=s.clip,
+                               playout=s.playout)  # fmt: skip
 
     def eval_config(self, s: AttackSettings) -> AdversaryConfig:
         """The AdversaryEnv the attack is evaluated in: whole episodes, budget Γ_test."""
@@ -164,7 +171,9 @@ class Unlimited(Attack):
 
     def train_config(self, s: AttackSettings) -> AdversaryConfig:
         """No budget, no clipping, the switch ignored."""
-        return AdversaryConfig(budget=None, always_attack=True, augmented=s.augmented, clip=False)
+        return AdversaryConfig(
+            budget=None, mode=_mode(s), always_attack=True, augmented=s.augmented, clip=False
+        )
 
     def eval_config(self, s: AttackSettings) -> AdversaryConfig:
         """As trained."""
@@ -192,7 +201,9 @@ class Random(Attack):
 
     def train_config(self, s: AttackSettings) -> AdversaryConfig:
         """Every step, no budget."""
-        return AdversaryConfig(budget=None, always_attack=True, augmented=s.augmented, clip=False)
+        return AdversaryConfig(
+            budget=None, mode=_mode(s), always_attack=True, augmented=s.augmented, clip=False
+        )
 
     def eval_config(self, s: AttackSettings) -> AdversaryConfig:
         """As configured."""

@@ -86,7 +86,7 @@ def make_adversary_env(s: AttackSettings, attack: Attack, config: AdversaryConfi
         env.close()
         raise ValueError(
             f"{s.victim} has no differentiable action, so {s.pg} cannot perturb it; "
-            "attack it with --attack action-modification (or hindsight with forced actions)"
+            "attack it with --force (the lure is executed) or --attack action-modification"
         )
     return AdversaryEnv(env.unwrapped, victim, generator, config)
 

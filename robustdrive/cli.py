@@ -185,6 +185,19 @@ def _estimate(key: str, est: dict[str, float]) -> str:
     return f"  {key:>7} {est['value']:8.3f}  95% CI [{est['low']:.3f}, {est['high']:.3f}]  {spread}"
 
 
+def _key_values(pairs: list[str] | None) -> dict[str, Any]:
+    """``["n_steps=256", "gamma=0.9"]`` → ``{"n_steps": 256, "gamma": 0.9}`` (values read as YAML)."""
+    import yaml
+
+    out: dict[str, Any] = {}
+    for pair in pairs or []:
+        key, sep, value = pair.partition("=")
+        if not sep or not key:
+            raise ValueError(f"--ppo takes KEY=VALUE pairs (e.g. n_steps=256), got {pair!r}")
+        out[key] = yaml.safe_load(value)
+    return out
+
+
 def cmd_attack(args: argparse.Namespace) -> int:
     """Train (or load) an attack against a victim, evaluate it, and write a run folder."""
     from tqdm import tqdm
@@ -205,11 +218,12 @@ def cmd_attack(args: argparse.Namespace) -> int:
         raise FileNotFoundError(f"adversary checkpoint {args.adversary!r} does not exist")
     settings = attack.settings(
         victim=args.victim, env=args.env if scripted else _env_for(path, args.env, False),
-        scenario=args.scenario, pg=args.pg, hindsight_force=args.hindsight_force,
+        scenario=args.scenario, pg=args.pg, force=args.force,
         hindsight_lengths=args.hindsight_lengths,
         epsilon=args.epsilon, budget=args.budget, budget_test=args.budget_test, timesteps=args.timesteps,
         seed=args.seed, episodes=args.episodes, eval_seed=args.eval_seed, augmented=not args.plain_obs,
         clip=not args.no_clip, playout=args.playout, switch_bias=args.switch_bias,
+        hyperparams=_key_values(args.ppo),
     )  # fmt: skip
     victim_name = Path(path).stem if Path(path).is_file() else args.victim.split(":", 1)[-1]
     name = (
@@ -374,6 +388,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--budget-test", type=int, default=None, help="Γ_test in evaluation (default Γ)")
     p.add_argument("--timesteps", type=int, default=12_000, help="adversary training steps")
     p.add_argument("--adversary", help="a trained adversary .zip (skips training)")
+    p.add_argument(
+        "--ppo",
+        nargs="+",
+        metavar="KEY=VALUE",
+        help="adversary PPO settings (default SB3's, as in the paper)",
+    )
     p.add_argument("--episodes", type=int, default=100)
     p.add_argument("--seed", type=int, default=0, help="adversary training seed")
     p.add_argument("--eval-seed", type=int, default=0, help="first evaluation episode seed")
@@ -395,7 +415,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="hindsight: attack window lengths (default 1..Γ_test)",
     )
     p.add_argument(
-        "--hindsight-force", action="store_true", help="hindsight: force the lure (the AMA bound), not PG"
+        "--force", action="store_true", help="execute the lure instead of perturbing (AMA-style; any attack)"
     )
     p.add_argument("--workers", type=int, default=2, help="evaluation processes (one SUMO each)")
     p.add_argument("--out", help="run folder (default: runs/attacks/<victim>__<attack>__...)")

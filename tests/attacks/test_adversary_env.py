@@ -139,7 +139,7 @@ def test_hindsight_is_at_least_the_timed_rule_on_the_same_seeds(make_env: Callab
     """Against the yielding gap driver (obs-only, LeftTurn-v2), forced actions, Γ = 2."""
     env = AdversaryEnv(make_env(observation="extended2"), GapAcceptingDriver(), None,
                        AdversaryConfig(budget=2, mode="force", clip=False))  # fmt: skip
-    settings = AttackSettings(attack="hindsight", budget=2, hindsight_force=True, hindsight_lengths=(1, 2))
+    settings = AttackSettings(attack="hindsight", budget=2, force=True, hindsight_lengths=(1, 2))
     oracle, timed = Hindsight(), BrakeTimed(np.ones(1, dtype=np.float32))
     hits = {"oracle": 0, "timed": 0}
     for seed in range(3):
