@@ -67,9 +67,17 @@ class SB3Victim:
         self.action_space: gym.spaces.Box = policy.action_space
 
     def act(self, obs: np.ndarray) -> np.ndarray:
-        """The deterministic action for one observation or a batch, clipped to the action space."""
-        action, _ = self.policy.predict(np.asarray(obs, dtype=np.float32), deterministic=True)
-        return np.asarray(action, dtype=np.float32)
+        """The deterministic action for one observation or a batch, clipped to the action space.
+
+        The same numbers as SB3's ``predict(deterministic=True)`` (the same operations on the same
+        tensors), without its per-call preprocessing, which cost ~5× the network itself.
+        """
+        x = np.asarray(obs, dtype=np.float32)
+        single = x.shape == self.observation_space.shape
+        with torch.no_grad():
+            action = self.action_tensor(torch.as_tensor(x.reshape(1, -1) if single else x)).numpy()
+        action = np.clip(action, self.action_space.low, self.action_space.high).astype(np.float32)
+        return action[0] if single else action
 
     def action_tensor(self, obs: torch.Tensor) -> torch.Tensor:
         """The deterministic action as a differentiable function of a batch of observations."""
