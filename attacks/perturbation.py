@@ -71,6 +71,12 @@ class GradientPerturbation:
         hi = torch.as_tensor(np.asarray(high, dtype=np.float32)).reshape(1, -1)
         target = torch.as_tensor(np.asarray(lure, dtype=np.float32)).reshape(1, -1)
         eps = float(self.epsilon)
+        if self.steps == 1 and not self.random_start:  # FGSM: one gradient, nothing to track
+            xg = x.clone().requires_grad_(True)
+            (grad,) = torch.autograd.grad(_loss(victim, xg, target), xg)
+            with torch.no_grad():
+                delta = _project(x, -self.alpha * grad.sign(), eps, lo, hi)
+            return delta.numpy().reshape(np.shape(obs))
         delta = torch.zeros_like(x)
         if self.random_start and eps > 0:
             delta = torch.as_tensor(self._rng.uniform(-eps, eps, size=x.shape).astype(np.float32))
@@ -80,12 +86,11 @@ class GradientPerturbation:
             delta.requires_grad_(True)
             loss = _loss(victim, x + delta, target)
             (grad,) = torch.autograd.grad(loss, delta)
-            if loss.item() < best_loss:
-                best, best_loss = delta.detach(), loss.item()
+            value = loss.item()
+            if value < best_loss:
+                best, best_loss = delta.detach(), value
             with torch.no_grad():
                 delta = _project(x, delta - self.alpha * grad.sign(), eps, lo, hi)
-        if self.steps == 1:
-            return delta.numpy().reshape(np.shape(obs)).astype(np.float32)
         with torch.no_grad():
             if _loss(victim, x + delta, target).item() < best_loss:
                 best = delta
