@@ -136,17 +136,32 @@ def train_adversary(
     return path
 
 
+def load_adversary(path: str | None, env: AdversaryEnv) -> Any:
+    """A trained adversary (loaded safely, like a victim) whose spaces must match this AdversaryEnv's."""
+    if path is None:
+        return None
+    from robustdrive.victims import load_victim
+
+    adversary = load_victim(path)
+    for what, theirs, ours in (("observation", adversary.observation_space, env.observation_space),
+                               ("action", adversary.action_space, env.action_space)):  # fmt: skip
+        if theirs.shape != ours.shape:
+            raise ValueError(
+                f"adversary {path} expects {what}s of shape {theirs.shape} but this attack's AdversaryEnv "
+                f"has {ours.shape}: it was trained against another victim, env or --plain-obs setting"
+            )
+    return adversary
+
+
 def _evaluate_chunk(s: AttackSettings, adversary: str | None, seeds: range) -> list[EpisodeRecord]:
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     import torch
-
-    from robustdrive.victims import load_victim
 
     torch.set_num_threads(1)
     attack = make_attack(s.attack)
     env = make_adversary_env(s, attack, attack.eval_config(s))
     try:
-        policy = attack.policy(s, env, load_victim(adversary) if adversary else None)
+        policy = attack.policy(s, env, load_adversary(adversary, env))
         return [attack.evaluate_episode(s, env, policy, seed) for seed in seeds]
     finally:
         env.close()
@@ -198,13 +213,12 @@ def evaluate_attack(
 def record_pictures(s: AttackSettings, adversary: Path | None, out: Path, k: int) -> list[Path]:
     """PNGs of the first ``k`` evaluation episodes (:mod:`attacks.record`) into ``out/episodes``."""
     from attacks.record import plot_episode, record_episode
-    from robustdrive.victims import load_victim
 
     attack = make_attack(s.attack)
     env = make_adversary_env(s, attack, attack.eval_config(s))
     paths = []
     try:
-        policy = attack.policy(s, env, load_victim(str(adversary)) if adversary else None)
+        policy = attack.policy(s, env, load_adversary(str(adversary) if adversary else None, env))
         for seed in range(s.eval_seed, s.eval_seed + k):
             record, tracks = record_episode(env, policy, seed)
             outcome = "collision" if record.collision else "no collision"
@@ -229,7 +243,7 @@ def record_from_dict(d: dict[str, Any]) -> EpisodeRecord:
     return EpisodeRecord(**d, trace=tuple(trace))
 
 
-def summary(s: AttackSettings, records: list[EpisodeRecord]) -> dict[str, Any]:
+def summary(s: AttackSettings, records: list[EpisodeRecord], adversary: Path | None = None) -> dict[str, Any]:
     """Metrics with their intervals and what they rest on."""
     metrics = attack_metrics(records)
     return {
@@ -244,6 +258,7 @@ def summary(s: AttackSettings, records: list[EpisodeRecord]) -> dict[str, Any]:
         "episodes": len(records),
         "seeds": [s.eval_seed, s.eval_seed + len(records) - 1],
         "adversary_seed": s.seed,
+        "adversary": str(adversary) if adversary else None,
         "metrics": {k: v.to_dict() for k, v in metrics.items()},
     }
 
@@ -283,7 +298,7 @@ def run_attack(
         else:
             train_adversary(s, attack, out, progress)
     records = evaluate_attack(s, adversary, out, workers, on_chunk)
-    result = summary(s, records)
+    result = summary(s, records, adversary)
     atomic_write_text(out / "records.json", json.dumps([r.to_dict() for r in records]))
     atomic_write_text(out / "metrics.json", json.dumps(result, indent=2))
     if record:

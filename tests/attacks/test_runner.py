@@ -33,6 +33,11 @@ def test_sparse_run_writes_its_folder_and_a_rerun_resumes(tmp_path: Path) -> Non
     assert sorted(p.name for p in (out / "records").iterdir()) == chunks
     with pytest.raises(ValueError, match="other settings"):
         run_attack(AttackSettings(**{**s.to_dict(), "epsilon": 0.2}), out)
+    other = AttackSettings(
+        attack="action-modification", victim="driver:cautious", env="robustdrive/LeftTurn-v2", episodes=1
+    )
+    with pytest.raises(ValueError, match=r"expects observations of shape \(28,\) but .* has \(41,\)"):
+        run_attack(other, tmp_path / "mismatch", adversary=out / "adversary.zip")
 
 
 def test_a_short_training_raises_the_collision_rate_above_no_attack(tmp_path: Path) -> None:
