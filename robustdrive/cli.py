@@ -318,7 +318,12 @@ def build_parser() -> argparse.ArgumentParser:
     from robustdrive import registry
     from robustdrive.envs import ENV_IDS
 
-    parser = argparse.ArgumentParser(prog="robustdrive", description=__doc__)
+    parser = argparse.ArgumentParser(
+        prog="robustdrive",
+        description="Find the few moments at which a deep-RL driving policy can be pushed into a crash "
+        "(a real SUMO left turn), and measure the attack. "
+        "Start with: robustdrive attack --victim zoo:ppo-paper",
+    )
     parser.add_argument("--version", action="version", version=f"robustdrive {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
 
