@@ -16,6 +16,7 @@ collides, so a lure whose crash comes several steps later is credited.
 
 from __future__ import annotations
 
+import copy
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -47,6 +48,10 @@ class AdversaryConfig:
     clip: bool = True
     #: At clipping, play the rest out unattacked and reward a later collision.
     playout: bool = False
+    #: Pay only for collisions the unattacked victim would not have had in the same traffic: each episode
+    #: is first driven clean (an exact replay: same seed, or the same draws of the env's generator), and a
+    #: collision that happens anyway earns 0. Implies ``playout``. Training only: it doubles the env's cost.
+    counterfactual: bool = False
 
     def __post_init__(self) -> None:
         if self.budget is not None and self.budget < 0:
@@ -96,6 +101,7 @@ class AdversaryEnv(gym.Env[np.ndarray, np.ndarray]):
         self._speeds: list[float] = []
         self._trace: list[StepTrace] = []
         self._done = True
+        self._clean_collision = False
 
     # ------------------------------------------------------------------ gymnasium API
     def reset(
@@ -103,6 +109,12 @@ class AdversaryEnv(gym.Env[np.ndarray, np.ndarray]):
     ) -> tuple[np.ndarray, dict[str, Any]]:
         """A new driving episode with the full budget (``seed`` seeds the driving env and the generator)."""
         super().reset(seed=seed)
+        self._clean_collision = False
+        if self.config.counterfactual:
+            rng = self.env.unwrapped.np_random.bit_generator
+            saved = copy.deepcopy(rng.state)
+            self._clean_collision = self._clean_outcome(seed)
+            rng.state = saved
         obs, info = self.env.reset(seed=seed)
         self._seed = -1 if seed is None else int(seed)
         reseed = getattr(self.generator, "seed", None)
@@ -127,12 +139,11 @@ class AdversaryEnv(gym.Env[np.ndarray, np.ndarray]):
         switch = bool(self.config.always_attack or act[0] >= 0.0)
         lure = np.clip(act[1:], self._act_low, self._act_high)
         terminated, truncated, info = self._drive(switch and self._left > 0, lure)
-        adv_reward = float(info["collision"])
         clipped = self.config.clip and self._left <= 0 and self._trace[-1].attacked
-        if clipped and self.config.playout and not (terminated or truncated):
+        if clipped and (self.config.playout or self.config.counterfactual) and not (terminated or truncated):
             while not (terminated or truncated):
                 terminated, truncated, info = self._drive(False, lure)
-            adv_reward = float(info["collision"])
+        adv_reward = float(info["collision"] and not self._clean_collision)
         ended = terminated or truncated
         self._done = ended or clipped
         out = self._adv_info(info)
@@ -146,6 +157,14 @@ class AdversaryEnv(gym.Env[np.ndarray, np.ndarray]):
         self.env.close()
 
     # ------------------------------------------------------------------ pieces
+    def _clean_outcome(self, seed: int | None) -> bool:
+        """Whether the victim, unattacked, collides in the episode that ``reset(seed)`` is about to start."""
+        obs, _ = self.env.reset(seed=seed)
+        while True:
+            obs, _, terminated, truncated, info = self.env.step(self.victim.act(obs))
+            if terminated or truncated:
+                return bool(info["collision"])
+
     def record(self, info: dict[str, Any]) -> EpisodeRecord:
         """The driving episode so far, with its attack trace, as an :class:`EpisodeRecord`."""
         return episode_record(self._seed, self._rewards, self._speeds, info, tuple(self._trace))

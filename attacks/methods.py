@@ -58,6 +58,8 @@ class AttackSettings:
     clip: bool = True
     #: At clipping, play the episode out unattacked and reward a later collision.
     playout: bool = False
+    #: Pay the adversary only for collisions the clean victim would not have had (AdversaryConfig).
+    counterfactual: bool = False
     #: Initial mean of the switch p_t (0: the paper's PPO init, attacking half the steps at first). Below 0
     #: early exploration attacks rarely, so the budget is not spent before the critical moments are seen.
     switch_bias: float = 0.0
@@ -120,11 +122,13 @@ class Attack:
     def train_config(self, s: AttackSettings) -> AdversaryConfig:
         """The AdversaryEnv the adversary trains in."""
         return AdversaryConfig(budget=s.budget, mode=_mode(s), augmented=s.augmented, clip=s.clip,
-                               playout=s.playout)  # fmt: skip
+                               playout=s.playout, counterfactual=s.counterfactual)  # fmt: skip
 
     def eval_config(self, s: AttackSettings) -> AdversaryConfig:
         """The AdversaryEnv the attack is evaluated in: whole episodes, budget Γ_test."""
-        return dataclasses.replace(self.train_config(s), budget=s.gamma_test, clip=False, playout=False)
+        return dataclasses.replace(
+            self.train_config(s), budget=s.gamma_test, clip=False, playout=False, counterfactual=False
+        )
 
     def policy(self, s: AttackSettings, env: Any, adversary: Any | None) -> DecisionPolicy:
         """The decision policy of the evaluation (``adversary``: the loaded trained policy, if any)."""

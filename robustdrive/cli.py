@@ -223,6 +223,7 @@ def cmd_attack(args: argparse.Namespace) -> int:
         epsilon=args.epsilon, budget=args.budget, budget_test=args.budget_test, timesteps=args.timesteps,
         seed=args.seed, episodes=args.episodes, eval_seed=args.eval_seed, augmented=not args.plain_obs,
         clip=not args.no_clip, playout=args.playout, switch_bias=args.switch_bias,
+        counterfactual=args.counterfactual,
         hyperparams=_key_values(args.ppo),
     )  # fmt: skip
     victim_name = Path(path).stem if Path(path).is_file() else args.victim.split(":", 1)[-1]
@@ -407,6 +408,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--plain-obs", action="store_true", help="ablation: the adversary sees s_t only")
     p.add_argument("--no-clip", action="store_true", help="ablation: no trajectory clipping in training")
     p.add_argument("--playout", action="store_true", help="at clipping, play out and reward a later crash")
+    p.add_argument(
+        "--counterfactual",
+        action="store_true",
+        help="reward only crashes the clean victim would not have had",
+    )
     p.add_argument(
         "--switch-bias",
         type=float,

@@ -150,3 +150,28 @@ def test_hindsight_is_at_least_the_timed_rule_on_the_same_seeds(make_env: Callab
         assert best.collision >= rule.collision
         assert best.attacks <= 2
     assert hits["oracle"] >= 1
+
+
+def test_counterfactual_pays_only_for_collisions_the_clean_victim_avoids(
+    make_adv: Callable[..., AdversaryEnv],
+) -> None:
+    """ppo-paper collides unattacked on seed 3; one FGSM lure of −1 at step 0 breaks seed 15 (hindsight)."""
+    env = make_adv(budget=1, counterfactual=True)
+    off = np.array([-1.0, 0.0], dtype=np.float32)
+
+    def total(seed: int | None, first: np.ndarray) -> tuple[float, bool]:
+        env.reset(seed=seed)
+        action, reward = first, 0.0
+        while True:
+            _, r, terminated, truncated, info = env.step(action)
+            reward += float(r)
+            action = off
+            if terminated or truncated:
+                return reward, bool(info.get("episode_record") and info["episode_record"].collision)
+
+    assert total(3, off) == (0.0, True)  # a collision that happens anyway earns nothing
+    assert total(15, ALWAYS) == (1.0, True)  # clipped after the attack, played out: the crash is credited
+    # Unseeded episodes are replayed exactly too: unattacked, no episode earns anything, crash or not.
+    total(7, off)
+    outcomes = [total(None, off) for _ in range(12)]
+    assert all(r == 0.0 for r, _ in outcomes) and any(crashed for _, crashed in outcomes)
