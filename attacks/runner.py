@@ -103,6 +103,7 @@ def train_adversary(
     torch.set_num_threads(1)
     env = Monitor(make_adversary_env(s, attack, attack.train_config(s)), str(out / "monitor.csv"))
     every = max(1, s.timesteps // 6)
+    label = "collisions caused" if s.counterfactual else "collision rate"
 
     class Progress(BaseCallback):
         """A line every sixth of training: steps, episodes, recent collision rate."""
@@ -113,7 +114,7 @@ def train_adversary(
                 rate = sum(rewards) / len(rewards) if rewards else 0.0
                 progress(
                     f"adversary step {self.num_timesteps}/{s.timesteps}: "
-                    f"{len(env.get_episode_rewards())} episodes, collision rate (last 100) {rate:.2f}"
+                    f"{len(env.get_episode_rewards())} episodes, mean reward (last 100: {label}) {rate:.2f}"
                 )
             return True
 
