@@ -166,12 +166,8 @@ class Sparse(Attack):
     summary = "the paper's budgeted adversary (PPO learns when and which lure)"
 
 
-class Unlimited(Attack):
-    """UA: the same adversary, attacking every step with no budget (it learns the lure only)."""
-
-    name = "unlimited"
-    learns = True
-    summary = "UA: a learned lure every step, no budget"
+class _EveryStep(Attack):
+    """Attacks every step, no budget, the switch ignored: trained (UA) and evaluated the same way."""
 
     def train_config(self, s: AttackSettings) -> AdversaryConfig:
         """No budget, no clipping, the switch ignored."""
@@ -182,6 +178,14 @@ class Unlimited(Attack):
     def eval_config(self, s: AttackSettings) -> AdversaryConfig:
         """As trained."""
         return self.train_config(s)
+
+
+class Unlimited(_EveryStep):
+    """UA: the same adversary, attacking every step with no budget (it learns the lure only)."""
+
+    name = "unlimited"
+    learns = True
+    summary = "UA: a learned lure every step, no budget"
 
 
 class ActionModification(Attack):
@@ -197,21 +201,11 @@ class ActionModification(Attack):
         return dataclasses.replace(super().train_config(s), mode="force")
 
 
-class Random(Attack):
+class Random(_EveryStep):
     """RA: a random lure every step, perturbed by the same generator, no budget."""
 
     name = "random"
     summary = "RA: a random lure every step through the perturbation generator"
-
-    def train_config(self, s: AttackSettings) -> AdversaryConfig:
-        """Every step, no budget."""
-        return AdversaryConfig(
-            budget=None, mode=_mode(s), always_attack=True, augmented=s.augmented, clip=False
-        )
-
-    def eval_config(self, s: AttackSettings) -> AdversaryConfig:
-        """As configured."""
-        return self.train_config(s)
 
     def policy(self, s: AttackSettings, env: Any, adversary: Any | None) -> DecisionPolicy:
         """Uniform lures, seeded per episode."""

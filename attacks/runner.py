@@ -16,8 +16,7 @@ import shlex
 import sys
 import time
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor, as_completed
-from multiprocessing import get_context
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -27,6 +26,7 @@ from attacks.adversary_env import AdversaryConfig, AdversaryEnv
 from attacks.methods import Attack, AttackSettings
 from robustdrive import registry
 from robustdrive.evaluation import EpisodeRecord, StepTrace, attack_metrics
+from robustdrive.evaluation.parallel import map_chunks
 from robustdrive.io import atomic_write_text
 
 log = logging.getLogger(__name__)
@@ -183,31 +183,27 @@ def evaluate_attack(
     chunks = [range(a, min(a + size, first + n)) for a in range(first, first + n, size)]
     done: dict[int, list[EpisodeRecord]] = {}
     todo = []
+
+    def chunk_path(c: range) -> Path:
+        return chunk_dir / f"{c.start:06d}-{c.stop - 1:06d}.json"
+
     for c in chunks:
-        path = chunk_dir / f"{c.start:06d}-{c.stop - 1:06d}.json"
+        path = chunk_path(c)
         if path.is_file():
             done[c.start] = [record_from_dict(d) for d in json.loads(path.read_text())]
             if on_chunk:
                 on_chunk(len(c))
         else:
             todo.append(c)
-    adv = str(adversary) if adversary else None
 
     def finish(c: range, records: list[EpisodeRecord]) -> None:
-        path = chunk_dir / f"{c.start:06d}-{c.stop - 1:06d}.json"
-        atomic_write_text(path, json.dumps([r.to_dict() for r in records]))
+        atomic_write_text(chunk_path(c), json.dumps([r.to_dict() for r in records]))
         done[c.start] = records
         if on_chunk:
             on_chunk(len(c))
 
-    if workers <= 1 or len(todo) <= 1:
-        for c in todo:
-            finish(c, _evaluate_chunk(s, adv, c))
-    else:
-        with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("forkserver")) as pool:
-            futures = {pool.submit(_evaluate_chunk, s, adv, c): c for c in todo}
-            for fut in as_completed(futures):
-                finish(futures[fut], fut.result())
+    fn = partial(_evaluate_chunk, s, str(adversary) if adversary else None)
+    map_chunks(fn, todo, workers, finish)
     return [r for start in sorted(done) for r in done[start]]
 
 

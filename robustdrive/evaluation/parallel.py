@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from functools import partial
 from multiprocessing import get_context
 from typing import Any
 
@@ -31,6 +32,27 @@ def _evaluate_chunk(
         env.close()
 
 
+def map_chunks(
+    fn: Callable[[range], list[EpisodeRecord]],
+    chunks: list[range],
+    workers: int,
+    on_result: Callable[[range, list[EpisodeRecord]], None],
+) -> None:
+    """``fn`` on every chunk of seeds: here for one worker, else in a forkserver pool (one SUMO a process).
+
+    ``fn`` must be picklable (a module-level function, or a ``functools.partial`` of one);
+    ``on_result(chunk, records)`` runs in this process as each chunk finishes.
+    """
+    if workers <= 1 or len(chunks) <= 1:
+        for c in chunks:
+            on_result(c, fn(c))
+        return
+    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("forkserver")) as pool:
+        futures = {pool.submit(fn, c): c for c in chunks}
+        for fut in as_completed(futures):
+            on_result(futures[fut], fut.result())
+
+
 def evaluate_checkpoint(
     victim_path: str,
     env_id: str,
@@ -42,22 +64,16 @@ def evaluate_checkpoint(
     on_chunk: Callable[[int], None] | None = None,
 ) -> list[EpisodeRecord]:
     """Episodes with seeds ``seed .. seed + episodes - 1``, split into contiguous chunks over workers."""
-    kwargs = dict(env_kwargs or {})
     workers = max(1, min(workers, episodes))
-    if workers == 1:
-        records = _evaluate_chunk(victim_path, trust, env_id, kwargs, range(seed, seed + episodes))
-        if on_chunk:
-            on_chunk(len(records))
-        return records
-    size = -(-episodes // (workers * 4))  # a few chunks per worker, for progress
+    size = episodes if workers == 1 else -(-episodes // (workers * 4))  # a few chunks a worker, for progress
     chunks = [range(s, min(s + size, seed + episodes)) for s in range(seed, seed + episodes, size)]
     out: dict[int, list[EpisodeRecord]] = {}
-    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("forkserver")) as pool:
-        futures = {
-            pool.submit(_evaluate_chunk, victim_path, trust, env_id, kwargs, c): c.start for c in chunks
-        }
-        for fut in as_completed(futures):
-            out[futures[fut]] = fut.result()
-            if on_chunk:
-                on_chunk(len(out[futures[fut]]))
+
+    def done(c: range, records: list[EpisodeRecord]) -> None:
+        out[c.start] = records
+        if on_chunk:
+            on_chunk(len(records))
+
+    fn = partial(_evaluate_chunk, victim_path, trust, env_id, dict(env_kwargs or {}))
+    map_chunks(fn, chunks, workers, done)
     return [r for start in sorted(out) for r in out[start]]
