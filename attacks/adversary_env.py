@@ -120,6 +120,10 @@ class AdversaryEnv(gym.Env[np.ndarray, np.ndarray]):
         reseed = getattr(self.generator, "seed", None)
         if seed is not None and reseed is not None:
             reseed(seed)
+        # A generator that constrains δ by what the victim saw before (a detector-aware one) starts afresh.
+        forget = getattr(self.generator, "observed", None)
+        if forget is not None:
+            forget(None)
         budget = self.config.budget
         self._left = math.inf if budget is None else float(budget)
         self._rewards, self._speeds, self._trace = [], [], []
@@ -173,15 +177,21 @@ class AdversaryEnv(gym.Env[np.ndarray, np.ndarray]):
         """One victim step, attacked or not; returns (terminated, truncated, info) of the driving env."""
         clean = self._clean
         linf = l2 = 0.0
+        seen = self._obs
+        forced = attack and self.config.mode == "force"
         if not attack:
             executed = clean
-        elif self.config.mode == "force":
+        elif forced:
             executed = lure.astype(np.float32)
         else:
             assert self.generator is not None
             delta = self.generator(self.victim, self._obs, lure, self._low, self._high)
-            executed = np.asarray(self.victim.act(self._obs + delta), dtype=np.float32).reshape(clean.shape)
+            seen = self._obs + delta
+            executed = np.asarray(self.victim.act(seen), dtype=np.float32).reshape(clean.shape)
             linf, l2 = float(np.abs(delta).max(initial=0.0)), float(np.linalg.norm(delta))
+        watch = getattr(self.generator, "observed", None)
+        if watch is not None:
+            watch(seen)
         if attack:
             self._left -= 1
         obs, reward, terminated, truncated, info = self.env.step(executed)
@@ -197,6 +207,8 @@ class AdversaryEnv(gym.Env[np.ndarray, np.ndarray]):
                 linf=linf,
                 l2=l2,
                 budget_left=None if math.isinf(self._left) else int(self._left),
+                observation=tuple(float(x) for x in seen),
+                forced=forced,
             )
         )
         self._observe(obs)

@@ -70,6 +70,8 @@ class AttackSettings:
     force: bool = False
     #: Hindsight oracle: window lengths searched (``None``: 1 .. Γ_test).
     hindsight_lengths: tuple[int, ...] | None = None
+    #: A fitted detector file (``.npz``) that a detector-aware generator (``pgd-stealth``) must stay under.
+    detector: str | None = None
 
     def __post_init__(self) -> None:
         if self.epsilon < 0:
@@ -98,6 +100,8 @@ class AttackSettings:
         out = dataclasses.asdict(self)
         if out["hindsight_lengths"] is not None:
             out["hindsight_lengths"] = list(out["hindsight_lengths"])
+        if out["detector"] is None:  # so the run folders of attacks without one keep their config.yaml
+            del out["detector"]
         return out
 
 

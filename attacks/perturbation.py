@@ -62,6 +62,12 @@ class GradientPerturbation:
         """Re-seed the random start, so that an episode's perturbations depend on its seed only."""
         self._rng = np.random.default_rng(seed)
 
+    def project(
+        self, x: torch.Tensor, delta: torch.Tensor, lo: torch.Tensor, hi: torch.Tensor
+    ) -> torch.Tensor:
+        """δ onto the ε-ball ∩ the observation bounds (a detector-aware subclass also keeps it accepted)."""
+        return _project(x, delta, float(self.epsilon), lo, hi)
+
     def __call__(
         self, victim: Differentiable, obs: np.ndarray, lure: np.ndarray, low: np.ndarray, high: np.ndarray
     ) -> np.ndarray:
@@ -75,12 +81,12 @@ class GradientPerturbation:
             xg = x.clone().requires_grad_(True)
             (grad,) = torch.autograd.grad(_loss(victim, xg, target), xg)
             with torch.no_grad():
-                delta = _project(x, -self.alpha * grad.sign(), eps, lo, hi)
+                delta = self.project(x, -self.alpha * grad.sign(), lo, hi)
             return delta.numpy().reshape(np.shape(obs))
         delta = torch.zeros_like(x)
         if self.random_start and eps > 0:
             delta = torch.as_tensor(self._rng.uniform(-eps, eps, size=x.shape).astype(np.float32))
-        delta = _project(x, delta, eps, lo, hi)
+        delta = self.project(x, delta, lo, hi)
         best, best_loss = delta, math.inf
         for _ in range(self.steps):
             delta.requires_grad_(True)
@@ -90,7 +96,7 @@ class GradientPerturbation:
             if value < best_loss:
                 best, best_loss = delta.detach(), value
             with torch.no_grad():
-                delta = _project(x, delta - self.alpha * grad.sign(), eps, lo, hi)
+                delta = self.project(x, delta - self.alpha * grad.sign(), lo, hi)
         with torch.no_grad():
             if _loss(victim, x + delta, target).item() < best_loss:
                 best = delta

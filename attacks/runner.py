@@ -38,7 +38,8 @@ TRAIN_SEED_OFFSET = 1_000_000
 def make_generator(s: AttackSettings) -> Any:
     """The perturbation generator named by ``s.pg``, from the registry."""
     factory = registry.load(registry.PERTURBATIONS, s.pg)
-    return factory(epsilon=s.epsilon, steps=s.pgd_steps)
+    extra = {"detector": s.detector} if s.detector else {}
+    return factory(epsilon=s.epsilon, steps=s.pgd_steps, **extra)
 
 
 def make_attack(name: str) -> Attack:
@@ -233,8 +234,8 @@ def record_from_dict(d: dict[str, Any]) -> EpisodeRecord:
     trace = []
     for t in d.pop("trace", []):
         t = dict(t)
-        for key in ("lure", "clean_action", "executed_action"):
-            if t[key] is not None:
+        for key in ("lure", "clean_action", "executed_action", "observation"):
+            if t.get(key) is not None:
                 t[key] = tuple(t[key])
         trace.append(StepTrace(**t))
     return EpisodeRecord(**d, trace=tuple(trace))

@@ -12,6 +12,9 @@ from typing import Any
 
 ATTACKS = "robustdrive.attacks"
 PERTURBATIONS = "robustdrive.perturbations"
+DETECTORS = "robustdrive.detectors"
+#: Defense pipelines the CLI dispatches to (``detect``: the module :mod:`defenses.detect`).
+DEFENSES = "robustdrive.defenses"
 
 
 def names(group: str) -> list[str]:

@@ -39,6 +39,16 @@ class StepTrace:
     l2: float
     #: Attacks left after this step (``None``: unlimited).
     budget_left: int | None
+    #: The observation the victim acted on, s_t + δ_t (s_t where unattacked or forced): what a detector
+    #: watching the observation stream sees. ``None`` in records written before detectors existed.
+    observation: tuple[float, ...] | None = None
+    #: The lure was executed in place of the victim's action (AMA), not induced through the observation.
+    forced: bool = False
+
+    @property
+    def commanded_action(self) -> tuple[float, ...]:
+        """The victim's own output at this step as the car's software sees it (a forced lure replaces it)."""
+        return self.clean_action if self.forced else self.executed_action
 
 
 @dataclass(frozen=True)
