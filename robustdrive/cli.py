@@ -251,6 +251,40 @@ def cmd_attack(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_detect(args: argparse.Namespace) -> int:
+    """Fit observation-anomaly detectors on clean rollouts, attack, and measure how often they catch it."""
+    from robustdrive import registry, zoo
+    from robustdrive.io import atomic_write_text
+
+    detect = registry.load(registry.DEFENSES, "detect")  # the module defenses.detect
+    path = str(zoo.resolve(args.victim)) if args.victim.startswith(zoo.PREFIX) else args.victim
+    if not Path(path).is_file():
+        raise FileNotFoundError(
+            f"victim checkpoint {args.victim!r} does not exist; pass a model .zip or zoo:NAME"
+        )
+    if args.adversary and not Path(args.adversary).is_file():
+        raise FileNotFoundError(f"adversary checkpoint {args.adversary!r} does not exist")
+    known = registry.names(registry.DETECTORS)
+    names = known if args.detector == ["all"] else args.detector
+    for name in [*names, *([args.evade] if args.evade else [])]:
+        if name not in known:
+            raise ValueError(f"unknown detector {name!r}; registered: {', '.join(known)} (or all)")
+    settings = registry.load(registry.ATTACKS, args.attack)().settings(
+        victim=args.victim, env=_env_for(path, args.env, False), scenario=args.scenario,
+        pg=args.pg, epsilon=args.epsilon, budget=args.budget, budget_test=args.budget_test,
+        timesteps=args.timesteps, seed=args.seed, episodes=args.episodes, eval_seed=args.eval_seed,
+    )  # fmt: skip
+    result = detect.run(
+        settings, Path(args.out), detectors=names, adversary=Path(args.adversary) if args.adversary else None,
+        evade=args.evade, workers=args.workers, fit_episodes=args.fit_episodes,
+        calibration_episodes=args.calibration_episodes, progress=print,
+    )  # fmt: skip
+    print(detect.format_table(result))
+    if args.json:
+        atomic_write_text(Path(args.json), json.dumps(result, indent=2))
+    return 0
+
+
 def cmd_train_victim(args: argparse.Namespace) -> int:
     """Train one victim into a run folder, or resume an interrupted one."""
     import logging
@@ -433,6 +467,47 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", help="also write the metrics here")
     p.add_argument("--record", type=int, default=0, metavar="K", help="draw the first K episodes as PNGs")
     p.set_defaults(func=cmd_attack)
+
+    p = sub.add_parser(
+        "detect",
+        help="fit observation-anomaly detectors on clean rollouts and measure how often they catch an attack",
+        description="Fit detectors on clean episodes of the victim (seeds 2,000,000+), calibrate their "
+        "thresholds on held-out clean episodes (2,100,000+) to 1%% and 5%% false positives per step and 5%% "
+        "false alarms per episode, run the attack (or reuse its run folders: a rerun resumes) and print "
+        "AUROC, TPR, per-episode detection and delay per detector.",
+    )
+    p.add_argument("--victim", required=True, help="checkpoint .zip or zoo:NAME")
+    p.add_argument(
+        "--attack", default="sparse", help=f"one of: {', '.join(registry.names(registry.ATTACKS))}"
+    )
+    p.add_argument("--adversary", help="a trained adversary .zip (skips training)")
+    p.add_argument(
+        "--detector", nargs="+", default=["all"],
+        help=f"detectors to measure: {', '.join(registry.names(registry.DETECTORS))} or all",
+    )  # fmt: skip
+    p.add_argument(
+        "--evade", default=None, help="a detector the generator must stay under (for --pg pgd-stealth)"
+    )
+    p.add_argument(
+        "--pg", default="fgsm", help=f"perturbation: {', '.join(registry.names(registry.PERTURBATIONS))}"
+    )
+    p.add_argument("--epsilon", type=float, default=0.1, help="L-inf radius in observation units")
+    p.add_argument("--budget", type=int, default=5, help="Γ, attacks an episode while training")
+    p.add_argument("--budget-test", type=int, default=None, help="Γ_test in evaluation (default Γ)")
+    p.add_argument("--timesteps", type=int, default=12_000, help="adversary training steps")
+    p.add_argument("--seed", type=int, default=0, help="adversary training seed")
+    p.add_argument("--episodes", type=int, default=100, help="evaluation episodes (clean and attacked)")
+    p.add_argument("--eval-seed", type=int, default=0, help="first evaluation episode seed")
+    p.add_argument("--fit-episodes", type=int, default=200, help="clean episodes the detectors learn from")
+    p.add_argument(
+        "--calibration-episodes", type=int, default=100, help="held-out clean episodes for thresholds"
+    )
+    p.add_argument("--env", default=None, choices=sorted(ENV_IDS), help="default: from the victim's obs size")
+    p.add_argument("--scenario", default="default", help="preset (default, flow1, flow2, yield) or YAML")
+    p.add_argument("--workers", type=int, default=1, help="evaluation processes (one SUMO each)")
+    p.add_argument("--out", default="runs/detect", help="root of the per-victim detection folders")
+    p.add_argument("--json", help="also write the result here")
+    p.set_defaults(func=cmd_detect)
 
     p = sub.add_parser("zoo", help="the shipped victim zoo: list, or build from recorded settings")
     zsub = p.add_subparsers(dest="zoo_command")
