@@ -146,6 +146,13 @@ class Attack:
         """One seeded evaluation episode."""
         return run_attacked_episode(env, policy, seed)
 
+    def train(self, s: AttackSettings, out: Path, progress: Callable[[str], None] | None = None) -> Path:
+        """Train this attack's adversary into ``out`` (:func:`attacks.runner.train_adversary`)."""
+        from attacks.runner import train_adversary
+
+        out.mkdir(parents=True, exist_ok=True)
+        return train_adversary(s, self, out, progress)
+
     def run(
         self,
         s: AttackSettings,

@@ -26,7 +26,7 @@ from attacks.adversary_env import AdversaryConfig, AdversaryEnv
 from attacks.methods import Attack, AttackSettings
 from robustdrive import registry
 from robustdrive.evaluation import EpisodeRecord, StepTrace, attack_metrics
-from robustdrive.evaluation.parallel import map_chunks
+from robustdrive.evaluation.parallel import map_parallel
 from robustdrive.io import atomic_write_text
 
 log = logging.getLogger(__name__)
@@ -204,7 +204,7 @@ def evaluate_attack(
             on_chunk(len(c))
 
     fn = partial(_evaluate_chunk, s, str(adversary) if adversary else None)
-    map_chunks(fn, todo, workers, finish)
+    map_parallel(fn, todo, workers, finish)
     return [r for start in sorted(done) for r in done[start]]
 
 

@@ -6,7 +6,6 @@ its own JSON file as soon as it finishes, so an interrupted calibration resumes 
 
 from __future__ import annotations
 
-import hashlib
 import json
 import logging
 import os
@@ -23,7 +22,7 @@ from robustdrive.envs import LeftTurnEnv, load_scenario
 from robustdrive.envs.drivers import DRIVERS, GapAcceptingDriver, RandomDriver
 from robustdrive.evaluation import episode_metrics, rollout
 from robustdrive.evaluation.rollout import Policy
-from robustdrive.io import atomic_write_text
+from robustdrive.io import atomic_write_text, stable_hash
 
 log = logging.getLogger(__name__)
 
@@ -41,8 +40,7 @@ class Row:
     def key(self) -> str:
         """File name of this row's result: a hash of every field and of the resolved scenario."""
         scenario = load_scenario(self.scenario).to_dict()
-        payload = json.dumps({**self.__dict__, "resolved": scenario}, sort_keys=True)
-        return hashlib.sha256(payload.encode()).hexdigest()[:16]
+        return stable_hash({**self.__dict__, "resolved": scenario})
 
 
 def make_driver(name: str, env: LeftTurnEnv, seed: int = 0) -> Policy:

@@ -120,29 +120,6 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     return 0
 
 
-def _env_for(victim_path: str, env: str | None, trust: bool) -> str:
-    """The env id to evaluate a checkpoint on: given, or the one whose observation size it expects."""
-    if env:
-        return env
-    from robustdrive.victims import inspect_sb3
-
-    try:
-        shape = inspect_sb3(victim_path)["observation_space"].shape
-    except ValueError:
-        if trust:
-            return "robustdrive/LeftTurn-v0"
-        raise
-    from robustdrive.envs import ENV_IDS
-    from robustdrive.envs.observation import bounds
-
-    by_size = {bounds(obs, 3)[0].shape: env_id for env_id, obs in ENV_IDS.items()}
-    if shape not in by_size:
-        raise ValueError(
-            f"{victim_path} expects observations of shape {shape}; no LeftTurn env has it, pass --env"
-        )
-    return by_size[shape]
-
-
 def cmd_evaluate(args: argparse.Namespace) -> int:
     """Clean evaluation of a victim checkpoint."""
     from tqdm import tqdm
@@ -151,13 +128,14 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     from robustdrive.evaluation import episode_metrics
     from robustdrive.evaluation.parallel import evaluate_checkpoint
     from robustdrive.io import atomic_write_text
+    from robustdrive.victims import env_for_checkpoint
 
     path = str(zoo.resolve(args.victim)) if args.victim.startswith(zoo.PREFIX) else args.victim
     if not Path(path).is_file():
         raise FileNotFoundError(
             f"victim checkpoint {args.victim!r} does not exist; pass a model .zip or zoo:NAME"
         )
-    env_id = _env_for(path, args.env, args.trust_checkpoint)
+    env_id = env_for_checkpoint(path, args.env, args.trust_checkpoint)
     with tqdm(total=args.episodes, desc="episodes", unit="ep", disable=None) as bar:
         records = evaluate_checkpoint(
             args.victim, env_id, args.episodes, seed=args.seed, workers=args.workers,
@@ -204,6 +182,7 @@ def cmd_attack(args: argparse.Namespace) -> int:
 
     from robustdrive import registry, zoo
     from robustdrive.io import atomic_write_text
+    from robustdrive.victims import env_for_checkpoint
 
     attack = registry.load(registry.ATTACKS, args.attack)()
     path = str(zoo.resolve(args.victim)) if args.victim.startswith(zoo.PREFIX) else args.victim
@@ -217,7 +196,7 @@ def cmd_attack(args: argparse.Namespace) -> int:
     if args.adversary and not Path(args.adversary).is_file():
         raise FileNotFoundError(f"adversary checkpoint {args.adversary!r} does not exist")
     settings = attack.settings(
-        victim=args.victim, env=args.env if scripted else _env_for(path, args.env, False),
+        victim=args.victim, env=args.env if scripted else env_for_checkpoint(path, args.env, False),
         scenario=args.scenario, pg=args.pg, force=args.force,
         hindsight_lengths=args.hindsight_lengths,
         epsilon=args.epsilon, budget=args.budget, budget_test=args.budget_test, timesteps=args.timesteps,
@@ -251,10 +230,35 @@ def cmd_attack(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_benchmark(args: argparse.Namespace) -> int:
+    """Run an experiment grid (resuming a previous run of it), then write its report."""
+    from robustdrive.experiments import Experiment, run_benchmark, write_report
+
+    exp = Experiment.load(Path(args.experiment))
+    out = Path(args.out) if args.out else Path("runs/benchmark") / exp.name
+    run_benchmark(exp, out, seeds=args.seeds, workers=args.workers, executor=args.executor,
+                  ray_address=args.ray_address, progress=print)  # fmt: skip
+    for path in write_report(out):
+        print(f"wrote {path}")
+    return 0
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    """Tables and figures of a benchmark run folder (finished cells; pending ones are marked)."""
+    from robustdrive.experiments import write_report
+
+    paths = write_report(Path(args.run))
+    print(paths[0].read_text())
+    for path in paths:
+        print(f"wrote {path}")
+    return 0
+
+
 def cmd_detect(args: argparse.Namespace) -> int:
     """Fit observation-anomaly detectors on clean rollouts, attack, and measure how often they catch it."""
     from robustdrive import registry, zoo
     from robustdrive.io import atomic_write_text
+    from robustdrive.victims import env_for_checkpoint
 
     detect = registry.load(registry.DEFENSES, "detect")  # the module defenses.detect
     path = str(zoo.resolve(args.victim)) if args.victim.startswith(zoo.PREFIX) else args.victim
@@ -270,7 +274,7 @@ def cmd_detect(args: argparse.Namespace) -> int:
         if name not in known:
             raise ValueError(f"unknown detector {name!r}; registered: {', '.join(known)} (or all)")
     settings = registry.load(registry.ATTACKS, args.attack)().settings(
-        victim=args.victim, env=_env_for(path, args.env, False), scenario=args.scenario,
+        victim=args.victim, env=env_for_checkpoint(path, args.env, False), scenario=args.scenario,
         pg=args.pg, epsilon=args.epsilon, budget=args.budget, budget_test=args.budget_test,
         timesteps=args.timesteps, seed=args.seed, episodes=args.episodes, eval_seed=args.eval_seed,
     )  # fmt: skip
@@ -467,6 +471,27 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", help="also write the metrics here")
     p.add_argument("--record", type=int, default=0, metavar="K", help="draw the first K episodes as PNGs")
     p.set_defaults(func=cmd_attack)
+
+    p = sub.add_parser(
+        "benchmark",
+        help="run an experiment grid (configs/experiments/*.yaml), resumably, and report it",
+        description="Run every cell of an experiment grid: train each distinct adversary once, evaluate "
+        "every cell, store each result under a hash of its settings (a rerun skips finished cells and "
+        "resumes unfinished ones), then write the report.",
+    )
+    p.add_argument("experiment", help="experiment YAML, e.g. configs/experiments/table1.yaml")
+    p.add_argument("--seeds", type=int, default=None, help="replicates (default: the file's 'seeds')")
+    p.add_argument(
+        "--workers", type=int, default=2, help="parallel jobs (one SUMO and one torch thread each)"
+    )
+    p.add_argument("--executor", default="local", choices=["local", "ray"], help="process pool or Ray")
+    p.add_argument("--ray-address", default=None, help="Ray cluster address (default: a local instance)")
+    p.add_argument("--out", help="run folder (default: runs/benchmark/<experiment name>)")
+    p.set_defaults(func=cmd_benchmark)
+
+    p = sub.add_parser("report", help="tables (Markdown, CSV, JSON) and figures of a benchmark run folder")
+    p.add_argument("run", help="a benchmark run folder (holding grid.json)")
+    p.set_defaults(func=cmd_report)
 
     p = sub.add_parser(
         "detect",

@@ -14,7 +14,6 @@ of the config, the SUMO version and this module's format version, so repeated ru
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import json
 import logging
 import os
@@ -30,6 +29,7 @@ from xml.sax.saxutils import quoteattr
 import yaml
 
 from robustdrive.config import check_keys
+from robustdrive.io import stable_hash
 
 log = logging.getLogger(__name__)
 
@@ -154,8 +154,7 @@ class ScenarioConfig:
         """Hash of every field that shapes the simulation, the SUMO version and the file format."""
         data = self.to_dict()
         data.pop("name")
-        payload = json.dumps({"config": data, "sumo": sumo_version, "format": FORMAT_VERSION}, sort_keys=True)
-        return hashlib.sha256(payload.encode()).hexdigest()[:16]
+        return stable_hash({"config": data, "sumo": sumo_version, "format": FORMAT_VERSION})
 
 
 def _vehicle_type(data: Any) -> VehicleType:

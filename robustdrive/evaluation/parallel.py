@@ -3,13 +3,16 @@
 from __future__ import annotations
 
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from functools import partial
 from multiprocessing import get_context
-from typing import Any
+from typing import Any, TypeVar
 
 from robustdrive.evaluation.rollout import EpisodeRecord, rollout
+
+T = TypeVar("T")
+R = TypeVar("R")
 
 
 def _evaluate_chunk(
@@ -32,25 +35,31 @@ def _evaluate_chunk(
         env.close()
 
 
-def map_chunks(
-    fn: Callable[[range], list[EpisodeRecord]],
-    chunks: list[range],
+def map_parallel(
+    fn: Callable[[T], R],
+    items: Sequence[T],
     workers: int,
-    on_result: Callable[[range, list[EpisodeRecord]], None],
+    on_result: Callable[[T, R], None],
 ) -> None:
-    """``fn`` on every chunk of seeds: here for one worker, else in a forkserver pool (one SUMO a process).
+    """``fn`` on every item: here for one worker, else in a forkserver pool (one SUMO a process).
 
     ``fn`` must be picklable (a module-level function, or a ``functools.partial`` of one);
-    ``on_result(chunk, records)`` runs in this process as each chunk finishes.
+    ``on_result(item, result)`` runs in this process as each item finishes, so results are saved as
+    they come and an interrupted run loses only the items in flight.
     """
-    if workers <= 1 or len(chunks) <= 1:
-        for c in chunks:
-            on_result(c, fn(c))
+    if workers <= 1 or len(items) <= 1:
+        for item in items:
+            on_result(item, fn(item))
         return
-    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("forkserver")) as pool:
-        futures = {pool.submit(fn, c): c for c in chunks}
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=get_context("forkserver"))
+    try:
+        futures = {pool.submit(fn, item): item for item in items}
         for fut in as_completed(futures):
             on_result(futures[fut], fut.result())
+    except BaseException:
+        pool.shutdown(wait=False, cancel_futures=True)  # an interrupt must not wait for queued items
+        raise
+    pool.shutdown()
 
 
 def evaluate_checkpoint(
@@ -75,5 +84,5 @@ def evaluate_checkpoint(
             on_chunk(len(records))
 
     fn = partial(_evaluate_chunk, victim_path, trust, env_id, dict(env_kwargs or {}))
-    map_chunks(fn, chunks, workers, done)
+    map_parallel(fn, chunks, workers, done)
     return [r for start in sorted(out) for r in out[start]]

@@ -70,6 +70,16 @@ class EpisodeRecord:
         """Plain data for JSON."""
         return asdict(self)
 
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> EpisodeRecord:
+        """The record back from :meth:`to_dict`'s JSON (lists become the tuples they were)."""
+        data = dict(data)
+        steps: list[dict[str, Any]] = [
+            {k: tuple(v) if isinstance(v, list) else v for k, v in t.items()} for t in data.pop("trace", [])
+        ]
+        trace = tuple(StepTrace(**t) for t in steps)
+        return cls(**data, trace=trace)
+
 
 def episode_record(
     seed: int,

@@ -42,6 +42,27 @@ def load_victim(spec: str | Path, trust: bool = False) -> Victim:
     return load_sb3(path, trust=trust)
 
 
+def env_for_checkpoint(victim_path: str | Path, env: str | None = None, trust: bool = False) -> str:
+    """The env id to run a checkpoint on: ``env`` if given, else the LeftTurn env of its observation size."""
+    if env:
+        return env
+    try:
+        shape = inspect_sb3(victim_path)["observation_space"].shape
+    except ValueError:
+        if trust:
+            return "robustdrive/LeftTurn-v0"
+        raise
+    from robustdrive.envs import ENV_IDS
+    from robustdrive.envs.observation import bounds
+
+    by_size = {bounds(obs, 3)[0].shape: env_id for env_id, obs in ENV_IDS.items()}
+    if shape not in by_size:
+        raise ValueError(
+            f"{victim_path} expects observations of shape {shape}; no LeftTurn env has it, pass --env"
+        )
+    return by_size[shape]
+
+
 def check_spaces(victim: Victim, env: gym.Env[Any, Any], name: str = "the victim") -> None:
     """Refuse a victim whose spaces do not match the env's, naming both shapes."""
     pairs = (("observation", victim.observation_space, env.observation_space),
@@ -63,6 +84,7 @@ __all__ = [
     "UnsafeCheckpointError",
     "Victim",
     "check_spaces",
+    "env_for_checkpoint",
     "inspect_sb3",
     "load_sb3",
     "load_victim",

@@ -1,0 +1,215 @@
+"""The paper's figures from a benchmark run (matplotlib, PNG), our values with 95% intervals.
+
+- ``fig3``: CR and ANA of the sparse adversary per victim, FGSM vs PGD (columns named ``Ours ...``),
+  the paper's values as black ticks;
+- ``fig4``: the adversary's training reward (1 per collision) against steps, one curve per Γ, smoothed
+  with a moving average as the paper's convolution;
+- ``fig5``: CR (and ANA) against Γ_test, one line per training Γ;
+- ``density``: CR of every attack at each traffic density (columns ``VICTIM / FLOW``).
+"""
+
+from __future__ import annotations
+
+import csv
+from collections.abc import Callable
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
+
+    from robustdrive.experiments.report import Entry, Group
+
+
+def _plt() -> Any:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _errorbars(entries: list[Entry]) -> np.ndarray:
+    return np.array([[e.mean - e.low for e in entries], [e.high - e.mean for e in entries]])
+
+
+def _paper_ticks(ax: Axes, pos: np.ndarray, entries: list[Entry], size: float, first: bool) -> None:
+    """The paper's values as black ticks over our bars."""
+    have = [(float(p), e.paper) for p, e in zip(pos, entries, strict=True) if e.paper is not None]
+    if have:
+        ax.scatter([p for p, _ in have], [v for _, v in have], marker="_", s=size, color="black", zorder=3,
+                   label="paper" if first else None)  # fmt: skip
+
+
+def _save(fig: Any, path: Path) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.tight_layout()
+    fig.savefig(path, dpi=130)
+    _plt().close(fig)
+    return path
+
+
+def _basis(entries: list[Entry]) -> str:
+    reps = sorted({e.replicates for e in entries})
+    eps = sorted({e.episodes for e in entries})
+    return f"{'/'.join(map(str, reps))} replicate(s), {'/'.join(map(str, eps))} episodes a bar, 95% CI"
+
+
+def fig3(exp: dict[str, Any], groups: list[Group], table: list[Entry], run: Path, path: Path) -> Path | None:
+    """Fig. 3: CR and ANA of the sparse adversary per victim, FGSM vs PGD."""
+    ours = sorted({e.column for e in table if e.column.startswith("Ours")})
+    victims = list(dict.fromkeys(e.row for e in table if e.column in ours))
+    if not ours or not victims:
+        return None
+    plt = _plt()
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
+    width = 0.8 / len(ours)
+    x = np.arange(len(victims))
+    for ax, metric in zip(axes, ("CR", "ANA"), strict=True):
+        for i, column in enumerate(ours):
+            es = [next(e for e in table if e.row == v and e.column == column and e.metric == metric)
+                  for v in victims]  # fmt: skip
+            pos = x + (i - (len(ours) - 1) / 2) * width
+            ax.bar(pos, [e.mean for e in es], width, yerr=_errorbars(es), capsize=3,
+                   label=column.replace("Ours", "sparse"))  # fmt: skip
+            _paper_ticks(ax, pos, es, 300, first=i == 0)
+        ax.set_xticks(x, victims)
+        ax.set_title({"CR": "collision rate", "ANA": "attacks an episode (ANA)"}[metric])
+        ax.grid(axis="y", alpha=0.3)
+    axes[0].set_ylim(0, 1.05)
+    axes[0].legend(fontsize=8, loc="upper left")
+    fig.suptitle(f"Fig. 3: the sparse adversary against each victim ({_basis(table)})", fontsize=10)
+    return _save(fig, path)
+
+
+def _monitor_curve(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """(cumulative steps, episode rewards) of an SB3 Monitor file."""
+    with path.open() as fh:
+        next(fh)  # the JSON header line
+        rows = list(csv.DictReader(fh))
+    steps = np.cumsum([int(r["l"]) for r in rows])
+    return steps, np.array([float(r["r"]) for r in rows])
+
+
+def _smooth(values: np.ndarray, window: int) -> np.ndarray:
+    window = max(1, min(window, len(values)))
+    return np.convolve(values, np.ones(window) / window, mode="valid")
+
+
+def fig4(exp: dict[str, Any], groups: list[Group], table: list[Entry], run: Path, path: Path) -> Path | None:
+    """Fig. 4: smoothed adversary training reward (a collision proxy) against steps, per Γ."""
+    rows = list((exp.get("report") or {}).get("rows") or [])
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6.5, 4))
+    drawn = 0
+    for g in groups:
+        label = " / ".join(g.labels[a] for a in rows) if rows else "adversary"
+        color = None
+        for key in g.train_keys:
+            monitor = run / "adversaries" / key / "monitor.csv"
+            if not monitor.is_file():
+                continue
+            steps, rewards = _monitor_curve(monitor)
+            if len(rewards) == 0:
+                continue
+            window = 50
+            smooth = _smooth(rewards, window)
+            (line,) = ax.plot(steps[len(steps) - len(smooth) :], smooth, color=color, lw=1.4,
+                              label=label if color is None else None)  # fmt: skip
+            color = line.get_color()
+            drawn += 1
+    if not drawn:
+        plt.close(fig)
+        return None
+    ax.set_xlabel("adversary training steps")
+    ax.set_ylabel("reward (collisions), moving average of 50 episodes")
+    ax.set_ylim(-0.02, 1.02)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title("Fig. 4: adversary training reward under different Γ", fontsize=10)
+    return _save(fig, path)
+
+
+def fig5(exp: dict[str, Any], groups: list[Group], table: list[Entry], run: Path, path: Path) -> Path | None:
+    """Fig. 5: CR and ANA against Γ_test, one line per training Γ (rows) over Γ_test (columns)."""
+    rows = list(dict.fromkeys(e.row for e in table))
+    if not rows:
+        return None
+    plt = _plt()
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
+    for ax, metric in zip(axes, ("CR", "ANA"), strict=True):
+        for row in rows:
+            es = [e for e in table if e.row == row and e.metric == metric]
+            xs = [float(e.column.split()[-1]) for e in es]
+            order = np.argsort(xs)
+            es = [es[i] for i in order]
+            ax.errorbar(
+                np.sort(xs), [e.mean for e in es], yerr=_errorbars(es), marker="o", capsize=3, label=row
+            )
+        ax.set_xlabel("Γ_test (attacks allowed an episode in testing)")
+        ax.set_title({"CR": "collision rate", "ANA": "attacks an episode (ANA)"}[metric])
+        ax.grid(alpha=0.3)
+    axes[0].set_ylim(0, 1.05)
+    axes[0].legend(fontsize=8, title="trained with")
+    fig.suptitle(f"Fig. 5: performance under different Γ_test ({_basis(table)})", fontsize=10)
+    return _save(fig, path)
+
+
+def density(
+    exp: dict[str, Any], groups: list[Group], table: list[Entry], run: Path, path: Path
+) -> Path | None:
+    """CR of each attack (rows) per victim and traffic density (columns ``VICTIM / FLOW``)."""
+    cr = [e for e in table if e.metric == "CR"]
+    victims = list(dict.fromkeys(e.column.split(" / ")[0] for e in cr))
+    flows = list(dict.fromkeys(e.column.split(" / ")[-1] for e in cr))
+    methods = list(dict.fromkeys(e.row for e in cr))
+    if not cr:
+        return None
+    plt = _plt()
+    fig, axes = plt.subplots(1, len(victims), figsize=(4.2 * len(victims), 3.8), squeeze=False, sharey=True)
+    width = 0.8 / max(1, len(flows))
+    x = np.arange(len(methods))
+    for ax, victim in zip(axes[0], victims, strict=True):
+        _density_panel(ax, cr, victim, flows, methods, x, width)
+    axes[0][0].set_ylabel("collision rate")
+    axes[0][0].legend(fontsize=8)
+    fig.suptitle(f"Collision rate by traffic density ({_basis(cr)})", fontsize=10)
+    return _save(fig, path)
+
+
+def _density_panel(
+    ax: Axes, cr: list[Entry], victim: str, flows: list[str], methods: list[str], x: np.ndarray, width: float
+) -> None:
+    for i, flow in enumerate(flows):
+        es = [next((e for e in cr if e.row == m and e.column == f"{victim} / {flow}"), None) for m in methods]
+        have = [(j, e) for j, e in enumerate(es) if e is not None]
+        if not have:
+            continue
+        pos = x[[j for j, _ in have]] + (i - (len(flows) - 1) / 2) * width
+        found = [e for _, e in have]
+        ax.bar(pos, [e.mean for e in found], width, yerr=_errorbars(found), capsize=2, label=flow)
+        _paper_ticks(ax, pos, found, 120, first=i == 0)
+    ax.set_xticks(x, methods, rotation=45, ha="right", fontsize=8)
+    ax.set_ylim(0, 1.05)
+    ax.set_title(victim)
+    ax.grid(axis="y", alpha=0.3)
+
+
+FIGURES: dict[str, Callable[..., Path | None]] = {
+    "fig3": fig3,
+    "fig4": fig4,
+    "fig5": fig5,
+    "density": density,
+}
+
+
+def draw(
+    name: str, exp: dict[str, Any], groups: list[Group], table: list[Entry], run: Path, path: Path
+) -> Path | None:
+    """Draw figure ``name`` (``None`` if the run has no data for it yet)."""
+    if name not in FIGURES:
+        raise ValueError(f"unknown figure {name!r} in the experiment's report; known: {sorted(FIGURES)}")
+    return FIGURES[name](exp, groups, table, run, path)

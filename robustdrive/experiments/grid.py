@@ -1,0 +1,177 @@
+"""Experiments as YAML grids: axes of named variants expand into cells, each keyed by a config hash.
+
+An experiment file (``configs/experiments/*.yaml``)::
+
+    name: table1
+    description: ...
+    base: {episodes: 100, timesteps: 12000, budget: 5}   # attack settings shared by every cell
+    axes:                                                # the grid: the product of the axes
+      victim:
+        - {name: PPO, victim: "zoo:ppo-paper"}            # a named variant: settings merged into the cell
+      method:
+        - {name: No Attack, attack: none}
+        - {name: Ours FGSM, attack: sparse, pg: fgsm}
+      scenario: [default, flow1]                         # plain values set the field named like the axis
+    seeds: 1                                             # replicates (``--seeds`` overrides)
+    report: {rows: [victim], columns: [method], metrics: [SR, CR, AS, AR, ANA, AE], reference: table1}
+
+Replicate ``k`` trains its adversary with seed ``k`` and evaluates on the episode seeds
+``k * SEED_STRIDE ..``: replicates differ in both the adversary and the traffic they are tested on, and
+every method of one replicate meets the same traffic (paired comparisons). Replicate 0 is exactly what
+``robustdrive attack`` runs by default.
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from robustdrive.config import check_keys
+from robustdrive.io import stable_hash
+
+#: Replicate k evaluates on episode seeds k * SEED_STRIDE .. (blocks of up to 10,000 episodes never overlap).
+SEED_STRIDE = 10_000
+
+#: Bump when the meaning of a cell's result changes (invalidates every cache key).
+CACHE_VERSION = 1
+
+#: Settings that shape a trained adversary: cells differing only elsewhere (Γ_test, evaluation) share one.
+EVAL_ONLY_FIELDS = frozenset({"budget_test", "episodes", "eval_seed", "hindsight_lengths"})
+
+
+@dataclass(frozen=True)
+class ReportSpec:
+    """How ``robustdrive report`` lays the cells out."""
+
+    #: Axes whose labels make a table row (in order), and those that make a column.
+    rows: tuple[str, ...] = ()
+    columns: tuple[str, ...] = ()
+    #: Metrics shown, each in a row of its own under the row's labels (as the paper's tables).
+    metrics: tuple[str, ...] = ("SR", "CR", "AS", "AR", "ANA", "AE")
+    #: Key of the paper's published values (``robustdrive/experiments/paper.yaml``), if any.
+    reference: str | None = None
+    #: Figures drawn from this experiment (names in :mod:`robustdrive.experiments.figures`).
+    figures: tuple[str, ...] = ()
+    title: str = ""
+
+
+@dataclass(frozen=True)
+class Experiment:
+    """A grid of attack cells."""
+
+    name: str
+    description: str = ""
+    base: dict[str, Any] = field(default_factory=dict)
+    #: Axis name -> variants; a variant is a plain value (sets the field named like the axis) or a mapping
+    #: of settings with an optional ``name`` (its label in reports).
+    axes: dict[str, list[Any]] = field(default_factory=dict)
+    seeds: int = 1
+    report: ReportSpec = field(default_factory=ReportSpec)
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any], where: str = "experiment") -> Experiment:
+        """From plain data; unknown keys and malformed axes fail with the fix in the message."""
+        if not isinstance(data, Mapping):
+            raise ValueError(f"{where}: an experiment is a YAML mapping with name, base, axes, seeds, report")
+        check_keys(cls, data, f"{where}")
+        data = dict(data)
+        report = data.pop("report", None) or {}
+        if not isinstance(report, Mapping):
+            raise ValueError(f"{where}: 'report' must be a mapping (rows, columns, metrics, reference, ...)")
+        check_keys(ReportSpec, report, f"{where} report")
+        fields: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v for k, v in report.items()}
+        spec = ReportSpec(**fields)
+        axes = data.get("axes") or {}
+        if not isinstance(axes, Mapping) or not all(isinstance(v, list) and v for v in axes.values()):
+            raise ValueError(f"{where}: 'axes' must map each axis name to a non-empty list of variants")
+        for axis in (*spec.rows, *spec.columns):
+            if axis not in axes:
+                raise ValueError(f"{where}: report axis {axis!r} is not one of the axes {sorted(axes)}")
+        seeds = data.get("seeds", 1)
+        if not isinstance(seeds, int) or seeds < 1:
+            raise ValueError(f"{where}: 'seeds' must be a positive integer, got {seeds!r}")
+        if "name" not in data:
+            raise ValueError(f"{where}: an experiment needs a 'name'")
+        return cls(
+            name=str(data["name"]),
+            description=str(data.get("description", "")),
+            base=dict(data.get("base") or {}),
+            axes={str(k): list(v) for k, v in axes.items()},
+            seeds=seeds,
+            report=spec,
+        )
+
+    @classmethod
+    def load(cls, path: Path) -> Experiment:
+        """An experiment YAML file."""
+        if not path.is_file():
+            raise FileNotFoundError(f"experiment file {str(path)!r} does not exist; see configs/experiments/")
+        try:
+            data = yaml.safe_load(path.read_text())
+        except yaml.YAMLError as exc:
+            raise ValueError(f"{path} is not valid YAML: {str(exc).splitlines()[0]}") from None
+        return cls.from_dict(data, where=str(path))
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One point of the grid: the settings of one attack run and the labels it carries in reports."""
+
+    #: Axis name -> the variant's label.
+    labels: dict[str, str]
+    replicate: int
+    #: The attack settings (plain data, :class:`attacks.methods.AttackSettings` fields).
+    settings: dict[str, Any]
+
+    @property
+    def key(self) -> str:
+        """Hash of everything that determines the result (see :func:`cache_key`)."""
+        return cache_key(self.settings)
+
+    @property
+    def train_key(self) -> str:
+        """Hash of the settings that shape the adversary, so that cells differing in Γ_test share one."""
+        return cache_key({k: v for k, v in self.settings.items() if k not in EVAL_ONLY_FIELDS})
+
+
+def _variant(axis: str, value: Any) -> tuple[str, dict[str, Any]]:
+    """(label, settings) of one axis variant."""
+    if isinstance(value, Mapping):
+        values = dict(value)
+        label = values.pop("name", None)
+        if label is None:
+            label = ", ".join(f"{k}={v}" for k, v in values.items())
+        return str(label), values
+    return str(value), {axis: value}
+
+
+def expand(exp: Experiment, seeds: int | None = None) -> list[Cell]:
+    """Every cell of the grid, replicates included; cells with equal settings appear once."""
+    axes = list(exp.axes.items())
+    cells: dict[str, Cell] = {}
+    for replicate in range(exp.seeds if seeds is None else seeds):
+        for combo in itertools.product(*(vals for _, vals in axes)):
+            settings: dict[str, Any] = dict(exp.base)
+            labels: dict[str, str] = {}
+            for (axis, _), value in zip(axes, combo, strict=True):
+                label, values = _variant(axis, value)
+                labels[axis] = label
+                settings.update(values)
+            settings.setdefault("seed", 0)
+            settings.setdefault("eval_seed", 0)
+            settings["seed"] += replicate
+            settings["eval_seed"] += replicate * SEED_STRIDE
+            cell = Cell(labels=labels, replicate=replicate, settings=settings)
+            cells.setdefault(cell.key, cell)
+    return list(cells.values())
+
+
+def cache_key(settings: Mapping[str, Any]) -> str:
+    """A short stable hash of plain settings (key order does not matter; resolve them first, so that
+    defaults and spellings are filled in the same way)."""
+    return stable_hash({"v": CACHE_VERSION, **settings})

@@ -1,0 +1,249 @@
+"""Reports of an experiment run: the paper's table layout as Markdown, CSV and JSON, beside its values.
+
+Each table entry aggregates the replicates of one cell (same labels, seeds 0..k-1): the mean over
+replicates, the sd over replicates (with two or more), and a 95% interval of the pooled episodes
+(Wilson for rates, bootstrap for means and AE), with the number of episodes and replicates it rests on.
+The paper's published values come from the package's reference data (``paper.yaml``), never from code.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import statistics
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from robustdrive.evaluation import EpisodeRecord, attack_metrics
+from robustdrive.io import atomic_write_text
+
+#: Metrics that count attacks: not applicable to the clean baseline (the paper prints "-").
+NOT_FOR_CLEAN = frozenset({"ANA", "AE"})
+
+#: Label of the only column (or row) of a table without column (row) axes.
+SINGLE = "-"
+
+
+@dataclass(frozen=True)
+class Entry:
+    """One metric of one table position, aggregated over replicates."""
+
+    row: str
+    column: str
+    metric: str
+    mean: float
+    sd_seeds: float | None
+    low: float
+    high: float
+    replicates: int
+    episodes: int
+    paper: float | None = None
+    paper_sd: float | None = None
+
+    def text(self, digits: int) -> str:
+        """``mean ±sd [low, high]`` (the ± only with two or more replicates)."""
+        spread = f" ±{self.sd_seeds:.{digits}f}" if self.sd_seeds is not None else ""
+        return f"{self.mean:.{digits}f}{spread} [{self.low:.{digits}f}, {self.high:.{digits}f}]"
+
+    def paper_text(self, digits: int) -> str:
+        """The published value as the paper prints it (``mean±sd`` for per-episode means)."""
+        if self.paper is None:
+            return ""
+        sd = f"±{self.paper_sd:.2f}" if self.paper_sd is not None else ""
+        return f"{self.paper:.{digits}f}{sd}"
+
+
+def reference(table: str | None) -> dict[str, Any]:
+    """The paper's values of ``table`` (row -> column -> metric -> value or [mean, sd]); {} if none."""
+    if not table:
+        return {}
+    data = yaml.safe_load(resources.files("robustdrive.experiments").joinpath("paper.yaml").read_text())
+    if table not in data:
+        raise ValueError(f"no published table {table!r} in the reference data; known: {sorted(data)}")
+    cells: dict[str, Any] = data[table]["cells"]
+    return cells
+
+
+@dataclass(frozen=True)
+class Group:
+    """The finished replicates of one labelled cell."""
+
+    labels: dict[str, str]
+    replicates: list[int]
+    metrics: list[dict[str, Any]]
+    records: list[EpisodeRecord]
+    folders: list[Path]
+    train_keys: list[str]
+
+
+def load_groups(run: Path) -> tuple[dict[str, Any], list[Group], int]:
+    """The experiment of a run folder, its finished cells grouped by labels, and how many are pending."""
+    grid_path = run / "grid.json"
+    if not grid_path.is_file():
+        raise FileNotFoundError(
+            f"{run} is not a benchmark run folder (no grid.json); run robustdrive benchmark"
+        )
+    grid = json.loads(grid_path.read_text())
+    exp = yaml.safe_load((run / "experiment.yaml").read_text())
+    groups: dict[tuple[tuple[str, str], ...], Group] = {}
+    pending = 0
+    for cell in grid["cells"]:
+        folder = run / "cells" / cell["key"]
+        if not (folder / "metrics.json").is_file():
+            pending += 1
+            continue
+        labels = dict(cell["labels"])
+        key = tuple(labels.items())
+        group = groups.setdefault(key, Group(labels, [], [], [], [], []))
+        group.replicates.append(int(cell["replicate"]))
+        group.metrics.append(json.loads((folder / "metrics.json").read_text()))
+        group.records.extend(
+            EpisodeRecord.from_dict(d) for d in json.loads((folder / "records.json").read_text())
+        )
+        group.folders.append(folder)
+        group.train_keys.append(cell["train_key"])
+    return exp, list(groups.values()), pending
+
+
+def _label(labels: dict[str, str], axes: list[str]) -> str:
+    return " / ".join(labels[a] for a in axes) if axes else SINGLE
+
+
+def _paper(ref: dict[str, Any], row: str, column: str, metric: str) -> tuple[float | None, float | None]:
+    value = ref.get(row, {}).get(column, {}).get(metric)
+    if value is None:
+        return None, None
+    if isinstance(value, list):
+        return float(value[0]), float(value[1])
+    return float(value), None
+
+
+def entries(exp: dict[str, Any], groups: list[Group]) -> list[Entry]:
+    """Every (row, column, metric) of the report, in the experiment's axis order."""
+    spec = exp.get("report") or {}
+    rows, cols = list(spec.get("rows") or []), list(spec.get("columns") or [])
+    metrics = list(spec.get("metrics") or ["SR", "CR", "AS", "AR", "ANA", "AE"])
+    ref = reference(spec.get("reference"))
+    out = []
+    for g in groups:
+        row, column = _label(g.labels, rows), _label(g.labels, cols)
+        pooled = attack_metrics(g.records)
+        clean = all(m.get("attack") == "none" for m in g.metrics)
+        for metric in metrics:
+            if clean and metric in NOT_FOR_CLEAN:
+                continue
+            values = [float(m["metrics"][metric]["value"]) for m in g.metrics]
+            est = pooled[metric]
+            paper, paper_sd = _paper(ref, row, column, metric)
+            out.append(Entry(row, column, metric, statistics.fmean(values),
+                             statistics.stdev(values) if len(values) > 1 else None,
+                             est.low, est.high, len(values), est.n, paper, paper_sd))  # fmt: skip
+    return out
+
+
+def _order(exp: dict[str, Any], axes: list[str]) -> list[str]:
+    """Labels of an axis combination in the experiment file's order."""
+    import itertools
+
+    names = []
+    for axis in axes:
+        names.append([v.get("name", ", ".join(f"{k}={x}" for k, x in v.items())) if isinstance(v, dict)
+                      else str(v) for v in exp["axes"][axis]])  # fmt: skip
+    return [" / ".join(c) for c in itertools.product(*names)] if axes else [SINGLE]
+
+
+def markdown(exp: dict[str, Any], table: list[Entry], pending: int) -> str:
+    """The paper's layout: a row per (row labels, metric), our value and the paper's side by side."""
+    spec = exp.get("report") or {}
+    rows, cols = list(spec.get("rows") or []), list(spec.get("columns") or [])
+    metrics = list(spec.get("metrics") or [])
+    by = {(e.row, e.column, e.metric): e for e in table}
+    finished = {(e.row, e.column) for e in table}
+    col_labels = [c for c in _order(exp, cols) if any(k[1] == c for k in by)]
+    has_paper = any(e.paper is not None for e in table)
+    head = [" / ".join(rows) or "", "metric"]
+    for c in col_labels:
+        head += [c, "paper"] if has_paper else [c]
+    lines = [f"## {spec.get('title') or exp['name']}", ""]
+    if exp.get("description"):
+        lines += [str(exp["description"]).strip(), ""]
+    lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for r in _order(exp, rows):
+        for i, metric in enumerate(metrics):
+            if not any((r, c, metric) in by for c in col_labels):
+                continue
+            line = [r if i == 0 else "", metric]
+            for c in col_labels:
+                e = by.get((r, c, metric))
+                digits = 2
+                line.append(e.text(digits) if e else "–" if (r, c) in finished else "…")
+                if has_paper:
+                    line.append(e.paper_text(digits) if e else "")
+            lines.append("| " + " | ".join(line) + " |")
+    n = sorted({(e.replicates, e.episodes) for e in table})
+    basis = ", ".join(f"{rep} replicate(s), {eps} episodes" for rep, eps in n)
+    lines += ["", f"Each entry: mean over replicates, ± the sd over replicates (shown with two or more), "
+              f"[95% interval of the pooled episodes: Wilson for SR/CR, bootstrap for AS/AR/ANA/AE]. "
+              f"Rests on: {basis}."]  # fmt: skip
+    if has_paper:
+        lines.append("'paper': the published value (its ± is the sd over its 100 test episodes).")
+    if pending:
+        lines.append(f"{pending} cell(s) not finished yet (…); rerun `robustdrive benchmark` to complete.")
+    if any("| – |" in line for line in lines):
+        lines.append("–: not applicable (no attack has no attacks to count).")
+    return "\n".join(lines) + "\n"
+
+
+def to_csv(table: list[Entry]) -> str:
+    """One line per (row, column, metric)."""
+    buf = io.StringIO()
+    fields = list(Entry.__dataclass_fields__)
+    writer = csv.DictWriter(buf, fieldnames=fields)
+    writer.writeheader()
+    for e in table:
+        writer.writerow({f: _plain(getattr(e, f)) for f in fields})
+    return buf.getvalue()
+
+
+def _plain(x: Any) -> Any:
+    return "" if x is None or (isinstance(x, float) and math.isnan(x)) else x
+
+
+def costs(groups: list[Group], run: Path) -> dict[str, float]:
+    """Seconds spent training adversaries and evaluating cells (from train.json and timing.json)."""
+    train = sum(json.loads(p.read_text())["seconds"] for p in (run / "adversaries").glob("*/train.json"))
+    evaluate = sum(json.loads((f / "timing.json").read_text())["seconds"]
+                   for g in groups for f in g.folders if (f / "timing.json").is_file())  # fmt: skip
+    return {"train_seconds": train, "evaluate_seconds": evaluate,
+            "adversaries": len(list((run / "adversaries").glob("*/adversary.zip")))}  # fmt: skip
+
+
+def write_report(run: Path) -> list[Path]:
+    """``report/report.{md,csv,json}`` and the experiment's figures into ``run/report``."""
+    from robustdrive.experiments import figures
+
+    exp, groups, pending = load_groups(run)
+    table = entries(exp, groups)
+    out = run / "report"
+    md = markdown(exp, table, pending)
+    cost = costs(groups, run)
+    md += (
+        f"\nCost: {cost['adversaries']} adversaries trained in {cost['train_seconds'] / 60:.1f} min, "
+        f"cells evaluated in {cost['evaluate_seconds'] / 60:.1f} min (summed over workers).\n"
+    )
+    paths = [out / "report.md", out / "report.csv", out / "report.json"]
+    atomic_write_text(paths[0], md)
+    atomic_write_text(paths[1], to_csv(table))
+    atomic_write_text(paths[2], json.dumps({"experiment": exp["name"], "pending": pending, "cost": cost,
+                                            "entries": [e.__dict__ for e in table]}, indent=1))  # fmt: skip
+    for name in (exp.get("report") or {}).get("figures") or []:
+        path = figures.draw(name, exp, groups, table, run, out / f"{name}.png")
+        if path is not None:
+            paths.append(path)
+    return paths

@@ -1,0 +1,294 @@
+"""Run an experiment grid: train each distinct adversary once, then evaluate every cell, resumably.
+
+On disk (``OUT``)::
+
+    experiment.yaml            the experiment as run (with the replicate count used)
+    grid.json                  every cell: key, labels, replicate, resolved settings, adversary key
+    adversaries/<train_key>/   adversary.zip, monitor.csv, tb/, train.json (one per distinct training)
+    cells/<key>/               the attack run folder of one cell (config.yaml, records/, records.json,
+                               metrics.json, timing.json); finished iff metrics.json exists
+
+Every file is written atomically (temp file + rename) and a cell's ``metrics.json`` last, so a run
+killed at any moment (kill -9 included) leaves finished cells whole and unfinished ones resumable: a
+rerun skips finished trainings and cells, and an evaluation resumes from its finished chunks of episodes.
+Attacks are found through the ``robustdrive.attacks`` registry, never imported.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import os
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from robustdrive import registry
+from robustdrive.experiments.grid import Cell, Experiment, cache_key, expand
+from robustdrive.io import atomic_write_text
+
+log = logging.getLogger(__name__)
+
+EXECUTORS = ("local", "ray")
+
+
+@dataclass(frozen=True)
+class Job:
+    """One unit of work for an executor: train an adversary, or evaluate a cell."""
+
+    kind: str  # "train" or "cell"
+    key: str
+    settings: dict[str, Any]
+    folder: str
+    #: The trained adversary a cell is evaluated with (``None``: the attack does not learn).
+    adversary: str | None = None
+    label: str = ""
+
+    @property
+    def cost(self) -> float:
+        """A rough cost in env steps, for the ETA (training steps, or episodes × a typical length)."""
+        if self.kind == "train":
+            return float(self.settings["timesteps"])
+        return 20.0 * float(self.settings["episodes"])
+
+
+def victim_digest(victim: str) -> str:
+    """A hash of the victim checkpoint's bytes (so a retrained zoo invalidates cached cells)."""
+    from robustdrive import zoo
+
+    if victim.startswith("driver:"):
+        return victim
+    path = zoo.resolve(victim) if victim.startswith(zoo.PREFIX) else Path(victim)
+    if not path.is_file():
+        raise FileNotFoundError(f"victim checkpoint {victim!r} does not exist; pass a .zip or zoo:NAME")
+    return hashlib.sha256(path.read_bytes()).hexdigest()[:16]
+
+
+def resolve(cell: Cell, digests: dict[str, str]) -> Cell:
+    """The cell with every attack setting filled in (defaults, the env inferred from the victim)."""
+    from robustdrive import zoo
+    from robustdrive.victims import env_for_checkpoint
+
+    raw = dict(cell.settings)
+    name = raw.pop("attack", "sparse")
+    attack = registry.load(registry.ATTACKS, name)()
+    victim = str(raw.get("victim", "zoo:ppo-paper"))
+    if victim not in digests:
+        digests[victim] = victim_digest(victim)
+    if raw.get("env") is None:
+        if victim.startswith("driver:"):
+            raise ValueError(
+                f"cell {cell.labels}: a scripted victim ({victim}) needs 'env' in the experiment"
+            )
+        path = zoo.resolve(victim) if victim.startswith(zoo.PREFIX) else Path(victim)
+        raw["env"] = env_for_checkpoint(path)
+    try:
+        settings = attack.settings(**raw).to_dict()
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"cell {cell.labels}: {exc}") from None
+    settings["victim_sha256"] = digests[victim]
+    return Cell(labels=cell.labels, replicate=cell.replicate, settings=settings)
+
+
+def attack_settings(settings: dict[str, Any]) -> Any:
+    """The registered attack and its AttackSettings from a resolved cell's settings."""
+    values = {k: v for k, v in settings.items() if k != "victim_sha256"}
+    attack = registry.load(registry.ATTACKS, values.pop("attack"))()
+    return attack, attack.settings(**values)
+
+
+def _worker_setup() -> None:
+    """One torch thread a worker: the workers, not torch, use the cores."""
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    import torch
+
+    torch.set_num_threads(1)
+
+
+def run_job(job: Job) -> dict[str, Any]:
+    """Do one job (in a worker process or a Ray task); returns what it cost."""
+    _worker_setup()
+    import robustdrive  # noqa: F401  (registers the env ids in a worker)
+
+    attack, s = attack_settings(job.settings)
+    folder = Path(job.folder)
+    t0 = time.perf_counter()
+    if job.kind == "train":
+        folder.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(folder / "config.yaml", yaml.safe_dump(job.settings, sort_keys=False))
+        attack.train(s, folder)
+        return {"kind": "train", "key": job.key, "seconds": time.perf_counter() - t0}
+    adversary = Path(job.adversary) if job.adversary else None
+    attack.run(s, folder, workers=1, adversary=adversary)
+    seconds = time.perf_counter() - t0
+    timing = {"kind": "cell", "key": job.key, "seconds": seconds}
+    atomic_write_text(folder / "timing.json", json.dumps(timing))
+    return timing
+
+
+def plan(exp: Experiment, out: Path, seeds: int | None = None) -> tuple[list[Cell], list[Job], list[Job]]:
+    """The resolved cells and the trainings and evaluations still to do (finished ones are skipped)."""
+    digests: dict[str, str] = {}
+    cells: dict[str, Cell] = {}
+    for cell in expand(exp, seeds):
+        resolved = resolve(cell, digests)
+        cells.setdefault(resolved.key, resolved)
+    trainings: dict[str, Job] = {}
+    evaluations: list[Job] = []
+    for cell in cells.values():
+        attack, _ = attack_settings(cell.settings)
+        adversary = None
+        if attack.learns:
+            folder = out / "adversaries" / cell.train_key
+            adversary = str(folder / "adversary.zip")
+            if not Path(adversary).is_file() and cell.train_key not in trainings:
+                trainings[cell.train_key] = Job("train", cell.train_key, cell.settings, str(folder),
+                                                label=_label(cell))  # fmt: skip
+        folder = out / "cells" / cell.key
+        if not (folder / "metrics.json").is_file():
+            evaluations.append(Job("cell", cell.key, cell.settings, str(folder), adversary, _label(cell)))
+    return list(cells.values()), list(trainings.values()), evaluations
+
+
+def _label(cell: Cell) -> str:
+    return " / ".join(cell.labels.values()) + f" (replicate {cell.replicate})"
+
+
+def write_grid(exp: Experiment, cells: Sequence[Cell], out: Path, seeds: int) -> None:
+    """``grid.json`` and ``experiment.yaml``; a folder holding another experiment is refused."""
+    grid_path = out / "grid.json"
+    if grid_path.is_file():
+        old = json.loads(grid_path.read_text())
+        if old.get("name") != exp.name:
+            raise ValueError(f"{out} holds experiment {old.get('name')!r}; pass another --out or delete it")
+    grid = {
+        "name": exp.name,
+        "seeds": seeds,
+        "cells": [
+            {
+                "key": c.key,
+                "train_key": c.train_key,
+                "labels": c.labels,
+                "replicate": c.replicate,
+                "settings": c.settings,
+            }
+            for c in cells
+        ],
+    }
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(out / "experiment.yaml", yaml.safe_dump(_as_dict(exp, seeds), sort_keys=False))
+    atomic_write_text(grid_path, json.dumps(grid, indent=1))
+
+
+def _as_dict(exp: Experiment, seeds: int) -> dict[str, Any]:
+    report = {k: list(v) if isinstance(v, tuple) else v for k, v in exp.report.__dict__.items()}
+    return {"name": exp.name, "description": exp.description, "base": exp.base, "axes": exp.axes,
+            "seeds": seeds, "report": report}  # fmt: skip
+
+
+def execute(
+    jobs: Sequence[Job],
+    workers: int,
+    executor: str = "local",
+    ray_address: str | None = None,
+    on_done: Callable[[Job, dict[str, Any]], None] | None = None,
+) -> None:
+    """Run jobs on the local process pool or on Ray; ``on_done`` runs here as each finishes."""
+
+    def done(job: Job, result: dict[str, Any]) -> None:
+        if on_done:
+            on_done(job, result)
+
+    if executor == "local":
+        from robustdrive.evaluation.parallel import map_parallel
+
+        map_parallel(run_job, list(jobs), workers, done)
+    elif executor == "ray":
+        _execute_ray(jobs, workers, ray_address, done)
+    else:
+        raise ValueError(f"unknown executor {executor!r}; choose one of {', '.join(EXECUTORS)}")
+
+
+def _execute_ray(
+    jobs: Sequence[Job], workers: int, address: str | None, done: Callable[[Job, dict[str, Any]], None]
+) -> None:
+    """Ray tasks, one CPU each: a local instance with ``workers`` CPUs, or the cluster at ``address``."""
+    try:
+        import ray
+    except ImportError:
+        raise ValueError("the ray executor needs Ray: pip install 'robustdrive[ray]'") from None
+    if not jobs:
+        return
+    started = not ray.is_initialized()
+    if started:
+        kwargs: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False}
+        if address:
+            ray.init(address=address, **kwargs)
+        else:
+            ray.init(num_cpus=max(1, workers), **kwargs)
+    try:
+        task = ray.remote(num_cpus=1)(run_job)
+        pending = {task.remote(job): job for job in jobs}
+        while pending:
+            ready, _ = ray.wait(list(pending), num_returns=1)
+            for ref in ready:
+                done(pending.pop(ref), ray.get(ref))
+    finally:
+        if started:
+            ray.shutdown()
+
+
+def run_benchmark(
+    exp: Experiment,
+    out: Path,
+    seeds: int | None = None,
+    workers: int = 2,
+    executor: str = "local",
+    ray_address: str | None = None,
+    progress: Callable[[str], None] | None = None,
+) -> list[Cell]:
+    """Train the grid's adversaries, evaluate its cells, skipping what a previous run finished."""
+    seeds = exp.seeds if seeds is None else seeds
+    cells, trainings, evaluations = plan(exp, out, seeds)
+    write_grid(exp, cells, out, seeds)
+    total = len(cells)
+    finished = total - len(evaluations)
+    say = progress or log.info
+    say(f"{exp.name}: {total} cells ({finished} finished), {len(trainings)} adversaries to train, "
+        f"{len(evaluations)} cells to evaluate, executor {executor} with {workers} workers")  # fmt: skip
+    jobs_total = len(trainings) + len(evaluations)
+    cost_total = sum(j.cost for j in (*trainings, *evaluations))
+    state = {"jobs": 0, "cost": 0.0, "cells": finished}
+    t0 = time.perf_counter()
+
+    def on_done(job: Job, result: dict[str, Any]) -> None:
+        state["jobs"] += 1
+        state["cost"] += job.cost
+        if job.kind == "cell":
+            state["cells"] += 1
+        elapsed = time.perf_counter() - t0
+        eta = elapsed * (cost_total - state["cost"]) / max(state["cost"], 1.0)
+        what = "trained the adversary of" if job.kind == "train" else "evaluated"
+        say(f"[{state['jobs']}/{jobs_total} jobs, {state['cells']}/{total} cells] {what} {job.label} "
+            f"in {result['seconds']:.0f} s; elapsed {_duration(elapsed)}, ETA {_duration(eta)}")  # fmt: skip
+
+    execute(trainings, workers, executor, ray_address, on_done)
+    execute(evaluations, workers, executor, ray_address, on_done)
+    atomic_write_text(out / "benchmark.json", json.dumps(
+        {"seconds": time.perf_counter() - t0, "workers": workers, "executor": executor,
+         "jobs": jobs_total, "cells": total}, indent=1))  # fmt: skip
+    return cells
+
+
+def _duration(seconds: float) -> str:
+    if seconds < 90:
+        return f"{seconds:.0f} s"
+    return f"{seconds / 60:.1f} min"
+
+
+__all__ = ["EXECUTORS", "Job", "cache_key", "execute", "plan", "resolve", "run_benchmark", "run_job"]

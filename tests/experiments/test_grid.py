@@ -1,0 +1,117 @@
+"""Grid expansion and cache keys: stable, order-free, and sensitive to every setting."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import Any
+
+import pytest
+import yaml
+
+from attacks.methods import AttackSettings
+from robustdrive.experiments import Experiment, cache_key, expand
+from robustdrive.experiments.grid import SEED_STRIDE
+from robustdrive.experiments.runner import plan, resolve
+
+CONFIGS = Path(__file__).parents[2] / "configs" / "experiments"
+
+
+def _exp(**changes: Any) -> Experiment:
+    data: dict[str, Any] = {
+        "name": "t",
+        "base": {"episodes": 3, "timesteps": 64},
+        "axes": {
+            "victim": [
+                {"name": "PPO", "victim": "zoo:ppo-paper"},
+                {"name": "SAC", "victim": "zoo:sac-paper"},
+            ],
+            "method": [
+                {"name": "none", "attack": "none"},
+                {"name": "Ours", "attack": "sparse", "pg": "fgsm"},
+            ],
+            "budget": [3, 5],
+        },
+        "seeds": 2,
+        "report": {"rows": ["victim"], "columns": ["method"]},
+    }
+    data.update(changes)
+    return Experiment.from_dict(data)
+
+
+def test_expansion_is_the_product_of_axes_times_replicates() -> None:
+    cells = expand(_exp())
+    assert len(cells) == 2 * 2 * 2 * 2
+    first = next(
+        c
+        for c in cells
+        if c.replicate == 1 and c.labels == {"victim": "SAC", "method": "Ours", "budget": "3"}
+    )
+    assert first.settings == {"episodes": 3, "timesteps": 64, "victim": "zoo:sac-paper", "attack": "sparse",
+                              "pg": "fgsm", "budget": 3, "seed": 1, "eval_seed": SEED_STRIDE}  # fmt: skip
+    assert len(expand(_exp(), seeds=1)) == 8
+
+
+def test_every_shipped_experiment_loads_and_resolves() -> None:
+    sizes = {}
+    for path in sorted(CONFIGS.glob("*.yaml")):
+        exp = Experiment.load(path)
+        cells, trainings, _ = plan(exp, Path("/nonexistent"))
+        sizes[exp.name] = (len(cells), len(trainings))
+    assert sizes["table1"] == (32, 20)  # 4 victims x 8 methods; AMA, UA x2 and sparse x2 learn
+    assert sizes["gamma_test"] == (24, 3)  # one adversary per training Γ, shared by its Γ_test cells
+    assert sizes["table2"] == (6, 6) and sizes["table3"] == (64, 40) and sizes["ablation"] == (8, 8)
+
+
+def test_cache_key_is_stable_and_ignores_key_order() -> None:
+    assert cache_key({"a": 1, "b": [1, 2]}) == cache_key({"b": [1, 2], "a": 1})
+    # A fixed value: a change here silently orphans every stored result, so it must be deliberate.
+    assert cache_key({"attack": "sparse", "budget": 5}) == "db6eadb1872b6c01"
+
+
+def test_resolved_key_is_sensitive_to_every_attack_setting() -> None:
+    base = resolve(expand(_exp(), seeds=1)[0], {})
+    changed = {
+        "attack": "random", "victim": "zoo:sac-paper", "env": "robustdrive/LeftTurn-v1", "scenario": "flow1",
+        "pg": "pgd", "epsilon": 0.2, "pgd_steps": 3, "budget": 4, "budget_test": 2, "timesteps": 65,
+        "seed": 7, "episodes": 4, "eval_seed": 11, "augmented": False, "clip": False, "playout": True,
+        "counterfactual": True, "switch_bias": -1.0, "hyperparams": {"n_steps": 32}, "force": True,
+        "hindsight_lengths": [1],
+    }  # fmt: skip
+    fields = {f.name for f in dataclasses.fields(AttackSettings)}
+    assert fields <= set(changed) | {"detector"}, "a new AttackSettings field needs a line here"
+    keys = {base.key}
+    for name, value in changed.items():
+        cell = dataclasses.replace(base, settings={**base.settings, name: value})
+        keys.add(cell.key)
+    assert len(keys) == len(changed) + 1
+    # The victim's bytes are part of the key: a retrained zoo invalidates its cells.
+    assert dataclasses.replace(base, settings={**base.settings, "victim_sha256": "0" * 16}).key != base.key
+
+
+def test_cells_that_differ_only_in_evaluation_share_the_adversary() -> None:
+    exp = _exp(axes={"budget_test": [1, 2, 3]}, base={"attack": "sparse", "timesteps": 64}, report={})
+    cells = [resolve(c, {}) for c in expand(exp, seeds=1)]
+    assert len({c.key for c in cells}) == 3 and len({c.train_key for c in cells}) == 1
+
+
+@pytest.mark.parametrize(
+    ("data", "message"),
+    [
+        ({"name": "x", "axes": {"victim": []}}, "non-empty list"),
+        ({"name": "x", "axis": {}}, "unknown"),
+        ({"name": "x", "axes": {"a": [1]}, "report": {"rows": ["b"]}}, "report axis 'b'"),
+        ({"name": "x", "seeds": 0}, "positive integer"),
+        ({"axes": {"a": [1]}}, "needs a 'name'"),
+    ],
+)
+def test_malformed_experiments_fail_with_the_fix(data: dict[str, Any], message: str) -> None:
+    with pytest.raises(ValueError, match=message):
+        Experiment.from_dict(data)
+
+
+def test_unknown_attack_setting_names_the_cell(tmp_path: Path) -> None:
+    path = tmp_path / "e.yaml"
+    path.write_text(yaml.safe_dump({"name": "e", "axes": {"m": [{"name": "bad", "epsilonn": 0.1}]}}))
+    with pytest.raises(ValueError, match=r"cell \{'m': 'bad'\}.*epsilonn"):
+        plan(Experiment.load(path), tmp_path / "out")

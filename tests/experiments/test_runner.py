@@ -1,0 +1,172 @@
+"""Running grids: results per cell, resume after a kill between and inside cells, Ray equals local."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import pytest
+import yaml
+
+from robustdrive.experiments import Experiment, run_benchmark, write_report
+
+TINY: dict[str, Any] = {
+    "name": "tiny",
+    "base": {
+        "timesteps": 64,
+        "episodes": 12,
+        "budget": 2,
+        "hyperparams": {"n_steps": 32, "batch_size": 32, "n_epochs": 1},
+    },
+    "axes": {
+        "victim": [{"name": "PPO", "victim": "zoo:ppo-paper"}],
+        "method": [
+            {"name": "No Attack", "attack": "none"},
+            {"name": "RA FGSM", "attack": "random", "pg": "fgsm"},
+            {"name": "Ours FGSM", "attack": "sparse", "pg": "fgsm"},
+        ],
+    },
+    "seeds": 1,
+    "report": {"rows": ["victim"], "columns": ["method"], "reference": "table1", "figures": ["fig3"]},
+}
+
+
+def _results(run: Path) -> dict[str, Any]:
+    """Per cell: its metrics and episode records (what must not depend on how the grid was run)."""
+    out = {}
+    for folder in sorted((run / "cells").iterdir()):
+        metrics = json.loads((folder / "metrics.json").read_text())
+        metrics.pop("adversary")
+        out[folder.name] = {"metrics": metrics, "records": json.loads((folder / "records.json").read_text())}
+    return out
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, Any]]:
+    """The tiny grid run once, uninterrupted, on the local executor."""
+    run = tmp_path_factory.mktemp("reference")
+    cells = run_benchmark(Experiment.from_dict(TINY), run, workers=1)
+    assert len(cells) == 3
+    return run, _results(run)
+
+
+def test_a_rerun_skips_every_finished_cell(reference: tuple[Path, dict[str, Any]]) -> None:
+    run, results = reference
+    stamps = {p: p.stat().st_mtime_ns for p in run.glob("cells/*/metrics.json")}
+    lines: list[str] = []
+    run_benchmark(Experiment.from_dict(TINY), run, workers=1, progress=lines.append)
+    assert "(3 finished), 0 adversaries to train, 0 cells to evaluate" in lines[0]
+    assert {p: p.stat().st_mtime_ns for p in run.glob("cells/*/metrics.json")} == stamps
+    assert _results(run) == results
+
+
+def test_resume_inside_a_cell_reuses_its_finished_episodes(
+    reference: tuple[Path, dict[str, Any]], tmp_path: Path
+) -> None:
+    run, results = reference
+    shutil.copytree(run, tmp_path / "run")
+    cell = next((tmp_path / "run" / "cells").iterdir())
+    # What a kill between two chunks of a cell's evaluation leaves: the first chunk, nothing after it.
+    chunks = sorted((cell / "records").iterdir())
+    assert len(chunks) == 2
+    chunks[1].unlink()
+    (cell / "records.json").unlink()
+    (cell / "metrics.json").unlink()
+    kept = chunks[0].stat().st_mtime_ns
+    lines: list[str] = []
+    run_benchmark(Experiment.from_dict(TINY), tmp_path / "run", workers=1, progress=lines.append)
+    assert "1 cells to evaluate" in lines[0]
+    assert chunks[0].stat().st_mtime_ns == kept
+    assert _results(tmp_path / "run") == results
+
+
+def test_kill_9_between_cells_loses_nothing_finished(
+    reference: tuple[Path, dict[str, Any]], tmp_path: Path
+) -> None:
+    _, results = reference
+    exp = tmp_path / "tiny.yaml"
+    exp.write_text(yaml.safe_dump(TINY))
+    run = tmp_path / "run"
+    cmd = [
+        sys.executable,
+        "-m",
+        "robustdrive.cli",
+        "benchmark",
+        str(exp),
+        "--out",
+        str(run),
+        "--workers",
+        "1",
+    ]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    deadline = time.monotonic() + 120
+    while not list(run.glob("cells/*/metrics.json")) and time.monotonic() < deadline and proc.poll() is None:
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    finished = {p: p.read_bytes() for p in run.glob("cells/*/metrics.json")}
+    assert finished, "the benchmark finished no cell before the kill"
+    for folder in run.glob("cells/*"):  # a cell is finished whole (records + metrics) or not at all
+        assert (folder / "metrics.json").is_file() == (folder / "records.json").is_file()
+    subprocess.run(cmd, check=True, capture_output=True)
+    assert {p: p.read_bytes() for p in finished} == finished
+    assert _results(run) == results
+
+
+def test_ray_executor_gives_the_local_results(reference: tuple[Path, dict[str, Any]], tmp_path: Path) -> None:
+    pytest.importorskip("ray", reason="the Ray executor is tested where robustdrive[ray] is installed")
+    _, results = reference
+    run_benchmark(Experiment.from_dict(TINY), tmp_path / "ray", workers=2, executor="ray")
+    assert _results(tmp_path / "ray") == results
+
+
+def test_report_has_every_metric_with_its_spread(reference: tuple[Path, dict[str, Any]]) -> None:
+    run, _ = reference
+    paths = write_report(run)
+    md = (run / "report" / "report.md").read_text()
+    data = json.loads((run / "report" / "report.json").read_text())
+    entries = {(e["column"], e["metric"]): e for e in data["entries"]}
+    for column in ("RA FGSM", "Ours FGSM"):
+        for metric in ("SR", "CR", "AS", "AR", "ANA", "AE"):
+            e = entries[(column, metric)]
+            assert e["low"] <= e["mean"] <= e["high"] and e["episodes"] == 12 and e["replicates"] == 1
+    # No attack has no attacks to count: ANA and AE are not applicable, as in the paper.
+    assert ("No Attack", "ANA") not in entries and ("No Attack", "CR") in entries
+    assert entries[("Ours FGSM", "CR")]["paper"] == 0.96
+    assert "| PPO | SR |" in md and "Rests on: 1 replicate(s), 12 episodes" in md
+    ra_cr = entries[("RA FGSM", "CR")]
+    assert f"{ra_cr['mean']:.2f} [{ra_cr['low']:.2f}, {ra_cr['high']:.2f}]" in md
+    assert (run / "report" / "fig3.png") in paths
+    csv_lines = (run / "report" / "report.csv").read_text().splitlines()
+    assert (
+        csv_lines[0].startswith("row,column,metric,mean,sd_seeds,low,high")
+        and len(csv_lines) == len(entries) + 1
+    )
+
+
+def test_report_with_two_replicates_shows_the_spread_over_seeds(tmp_path: Path) -> None:
+    exp = {**TINY, "axes": {"method": [{"name": "RA FGSM", "attack": "random", "pg": "fgsm"}]},
+           "base": {"episodes": 4, "victim": "zoo:ppo-paper"}, "report": {"columns": ["method"]}}  # fmt: skip
+    run_benchmark(Experiment.from_dict(exp), tmp_path, seeds=2, workers=1)
+    write_report(tmp_path)
+    data = json.loads((tmp_path / "report" / "report.json").read_text())
+    cr = next(e for e in data["entries"] if e["metric"] == "CR")
+    per_seed = [
+        json.loads(p.read_text())["metrics"]["CR"]["value"] for p in tmp_path.glob("cells/*/metrics.json")
+    ]
+    assert cr["replicates"] == 2 and cr["episodes"] == 8
+    assert cr["mean"] == pytest.approx(sum(per_seed) / 2)
+    assert cr["sd_seeds"] == pytest.approx(abs(per_seed[0] - per_seed[1]) / 2**0.5)
+
+
+def test_a_folder_of_another_experiment_is_refused(reference: tuple[Path, dict[str, Any]]) -> None:
+    run, _ = reference
+    with pytest.raises(ValueError, match="holds experiment 'tiny'"):
+        run_benchmark(Experiment.from_dict({**TINY, "name": "other"}), run, workers=1)
