@@ -236,8 +236,9 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
 
     exp = Experiment.load(Path(args.experiment))
     out = Path(args.out) if args.out else Path("runs/benchmark") / exp.name
+    adversaries = Path(args.adversaries) if args.adversaries else None
     run_benchmark(exp, out, seeds=args.seeds, workers=args.workers, executor=args.executor,
-                  ray_address=args.ray_address, progress=print)  # fmt: skip
+                  ray_address=args.ray_address, progress=print, adversaries=adversaries)  # fmt: skip
     for path in write_report(out):
         print(f"wrote {path}")
     return 0
@@ -487,6 +488,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--executor", default="local", choices=["local", "ray"], help="process pool or Ray")
     p.add_argument("--ray-address", default=None, help="Ray cluster address (default: a local instance)")
     p.add_argument("--out", help="run folder (default: runs/benchmark/<experiment name>)")
+    p.add_argument(
+        "--adversaries",
+        help="store of trained adversaries shared between experiments (default: <out>/adversaries)",
+    )
     p.set_defaults(func=cmd_benchmark)
 
     p = sub.add_parser("report", help="tables (Markdown, CSV, JSON) and figures of a benchmark run folder")

@@ -101,7 +101,10 @@ def _smooth(values: np.ndarray, window: int) -> np.ndarray:
 
 def fig4(exp: dict[str, Any], groups: list[Group], table: list[Entry], run: Path, path: Path) -> Path | None:
     """Fig. 4: smoothed adversary training reward (a collision proxy) against steps, per Γ."""
+    from robustdrive.experiments.report import adversary_store
+
     rows = list((exp.get("report") or {}).get("rows") or [])
+    store = adversary_store(run)
     plt = _plt()
     fig, ax = plt.subplots(figsize=(6.5, 4))
     drawn = 0
@@ -109,7 +112,7 @@ def fig4(exp: dict[str, Any], groups: list[Group], table: list[Entry], run: Path
         label = " / ".join(g.labels[a] for a in rows) if rows else "adversary"
         color = None
         for key in g.train_keys:
-            monitor = run / "adversaries" / key / "monitor.csv"
+            monitor = store / key / "monitor.csv"
             if not monitor.is_file():
                 continue
             steps, rewards = _monitor_curve(monitor)

@@ -82,6 +82,12 @@ class Group:
     train_keys: list[str]
 
 
+def adversary_store(run: Path) -> Path:
+    """The folder of a run's trained adversaries (``grid.json`` records it relative to the run)."""
+    grid = json.loads((run / "grid.json").read_text())
+    return run / grid.get("adversaries", "adversaries")
+
+
 def load_groups(run: Path) -> tuple[dict[str, Any], list[Group], int]:
     """The experiment of a run folder, its finished cells grouped by labels, and how many are pending."""
     grid_path = run / "grid.json"
@@ -216,12 +222,13 @@ def _plain(x: Any) -> Any:
 
 
 def costs(groups: list[Group], run: Path) -> dict[str, float]:
-    """Seconds spent training adversaries and evaluating cells (from train.json and timing.json)."""
-    train = sum(json.loads(p.read_text())["seconds"] for p in (run / "adversaries").glob("*/train.json"))
+    """Seconds spent training this grid's adversaries and evaluating its cells (train.json, timing.json)."""
+    store = adversary_store(run)
+    trained = [store / k / "train.json" for k in {k for g in groups for k in g.train_keys}]
+    train = [json.loads(p.read_text())["seconds"] for p in trained if p.is_file()]
     evaluate = sum(json.loads((f / "timing.json").read_text())["seconds"]
                    for g in groups for f in g.folders if (f / "timing.json").is_file())  # fmt: skip
-    return {"train_seconds": train, "evaluate_seconds": evaluate,
-            "adversaries": len(list((run / "adversaries").glob("*/adversary.zip")))}  # fmt: skip
+    return {"train_seconds": sum(train), "evaluate_seconds": evaluate, "adversaries": len(train)}
 
 
 def write_report(run: Path) -> list[Path]:

@@ -4,7 +4,8 @@ On disk (``OUT``)::
 
     experiment.yaml            the experiment as run (with the replicate count used)
     grid.json                  every cell: key, labels, replicate, resolved settings, adversary key
-    adversaries/<train_key>/   adversary.zip, monitor.csv, tb/, train.json (one per distinct training)
+    adversaries/<train_key>/   adversary.zip, monitor.csv, tb/, train.json (one per distinct training;
+                               ``--adversaries DIR`` shares one store between experiments)
     cells/<key>/               the attack run folder of one cell (config.yaml, records/, records.json,
                                metrics.json, timing.json); finished iff metrics.json exists
 
@@ -131,8 +132,14 @@ def run_job(job: Job) -> dict[str, Any]:
     return timing
 
 
-def plan(exp: Experiment, out: Path, seeds: int | None = None) -> tuple[list[Cell], list[Job], list[Job]]:
-    """The resolved cells and the trainings and evaluations still to do (finished ones are skipped)."""
+def plan(
+    exp: Experiment, out: Path, seeds: int | None = None, adversaries: Path | None = None
+) -> tuple[list[Cell], list[Job], list[Job]]:
+    """The resolved cells and the trainings and evaluations still to do (finished ones are skipped).
+
+    ``adversaries``: the store of trained adversaries (default ``out/adversaries``).
+    """
+    store = out / "adversaries" if adversaries is None else adversaries
     digests: dict[str, str] = {}
     cells: dict[str, Cell] = {}
     for cell in expand(exp, seeds):
@@ -144,7 +151,7 @@ def plan(exp: Experiment, out: Path, seeds: int | None = None) -> tuple[list[Cel
         attack, _ = attack_settings(cell.settings)
         adversary = None
         if attack.learns:
-            folder = out / "adversaries" / cell.train_key
+            folder = store / cell.train_key
             adversary = str(folder / "adversary.zip")
             if not Path(adversary).is_file() and cell.train_key not in trainings:
                 trainings[cell.train_key] = Job("train", cell.train_key, cell.settings, str(folder),
@@ -159,7 +166,7 @@ def _label(cell: Cell) -> str:
     return " / ".join(cell.labels.values()) + f" (replicate {cell.replicate})"
 
 
-def write_grid(exp: Experiment, cells: Sequence[Cell], out: Path, seeds: int) -> None:
+def write_grid(exp: Experiment, cells: Sequence[Cell], out: Path, seeds: int, adversaries: Path) -> None:
     """``grid.json`` and ``experiment.yaml``; a folder holding another experiment is refused."""
     grid_path = out / "grid.json"
     if grid_path.is_file():
@@ -169,6 +176,7 @@ def write_grid(exp: Experiment, cells: Sequence[Cell], out: Path, seeds: int) ->
     grid = {
         "name": exp.name,
         "seeds": seeds,
+        "adversaries": os.path.relpath(adversaries, out),
         "cells": [
             {
                 "key": c.key,
@@ -251,11 +259,17 @@ def run_benchmark(
     executor: str = "local",
     ray_address: str | None = None,
     progress: Callable[[str], None] | None = None,
+    adversaries: Path | None = None,
 ) -> list[Cell]:
-    """Train the grid's adversaries, evaluate its cells, skipping what a previous run finished."""
+    """Train the grid's adversaries, evaluate its cells, skipping what a previous run finished.
+
+    ``adversaries``: where trained adversaries are kept (default ``out/adversaries``); experiments that
+    share a store train an adversary once (e.g. table2's Γ = 5 adversary serves gamma_test's Γ_test cells).
+    """
     seeds = exp.seeds if seeds is None else seeds
-    cells, trainings, evaluations = plan(exp, out, seeds)
-    write_grid(exp, cells, out, seeds)
+    store = out / "adversaries" if adversaries is None else adversaries
+    cells, trainings, evaluations = plan(exp, out, seeds, store)
+    write_grid(exp, cells, out, seeds, store)
     total = len(cells)
     finished = total - len(evaluations)
     say = progress or log.info

@@ -170,3 +170,25 @@ def test_a_folder_of_another_experiment_is_refused(reference: tuple[Path, dict[s
     run, _ = reference
     with pytest.raises(ValueError, match="holds experiment 'tiny'"):
         run_benchmark(Experiment.from_dict({**TINY, "name": "other"}), run, workers=1)
+
+
+def test_experiments_sharing_an_adversary_store_train_it_once(tmp_path: Path) -> None:
+    sparse = {"name": "Ours FGSM", "attack": "sparse", "pg": "fgsm"}
+    base = {**TINY["base"], "episodes": 2, "victim": "zoo:ppo-paper"}
+    first = {**TINY, "name": "first", "base": base, "axes": {"method": [sparse]}, "report": {}}
+    second = {**first, "name": "second", "axes": {"method": [sparse], "budget_test": [1, 2]}}
+    store = tmp_path / "adversaries"
+    lines: list[str] = []
+    run_benchmark(
+        Experiment.from_dict(first), tmp_path / "a", workers=1, adversaries=store, progress=lines.append
+    )
+    run_benchmark(
+        Experiment.from_dict(second), tmp_path / "b", workers=1, adversaries=store, progress=lines.append
+    )
+    headers = [line for line in lines if "cells (" in line and "to train" in line]
+    assert "1 adversaries to train" in headers[0]
+    assert "2 cells (0 finished), 0 adversaries to train" in headers[1]
+    assert len(list(store.glob("*/adversary.zip"))) == 1
+    write_report(tmp_path / "b")  # the report finds the shared store (recorded relative to the run)
+    cost = json.loads((tmp_path / "b" / "report" / "report.json").read_text())["cost"]
+    assert cost["adversaries"] == 1 and cost["train_seconds"] > 0
