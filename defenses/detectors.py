@@ -365,5 +365,39 @@ class Physics(Detector):
         v = self.violations(stream)
         return np.max(np.stack([v[k] / self.units[k] for k in v]), axis=0)
 
+    def admissible_box(self, obs: np.ndarray, prev: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        """Bounds on δ under which o_t = obs + δ passes every check that the clean obs passes.
+
+        What an attacker who knows these checks may change: nothing of the ego's own speed and heading
+        (they must follow from the last step and command), nothing of an empty sector, a bearing only
+        inside its wedge, a distance only while the sector stays occupied and the nearest vehicle stays
+        within reach of where it was one step earlier. Every bound is a box, so it is convex.
+        """
+        o = np.asarray(obs, dtype=np.float64)
+        low, high = np.full(o.shape, -np.inf), np.full(o.shape, np.inf)
+        low[[SPEED, HEADING]] = high[[SPEED, HEADING]] = 0.0
+        dist_idx = [2 + 4 * k for k in range(len(SECTORS))]
+        for k, sector in enumerate(SECTORS):
+            d, b = dist_idx[k], dist_idx[k] + 1
+            if o[d] >= 1.0:
+                low[d : d + 4] = high[d : d + 4] = 0.0
+                continue
+            high[d] = 1.0 - 1e-4 - o[d]
+            lo, hi = WEDGES[sector]
+            if sector == "rear":  # |bearing| ≥ 150°: stay on the side it is on
+                lo, hi = (lo, hi) if o[b] >= 0 else (-hi, -lo)
+            low[b], high[b] = lo / 180.0 - o[b], hi / 180.0 - o[b]
+        if prev is not None:
+            f = self.facts
+            p = np.asarray(prev, dtype=np.float64)
+            reach = (0.5 * (p[SPEED] + o[SPEED]) * f.v_max + f.other_max_speed) * f.decision_period
+            before = p[dist_idx].min() * SENSOR_RANGE
+            low[dist_idx] = np.maximum(low[dist_idx], (before - reach) / SENSOR_RANGE - o[dist_idx])
+            nearest = dist_idx[int(np.argmin(o[dist_idx]))]
+            high[nearest] = min(high[nearest], (before + reach) / SENSOR_RANGE - o[nearest])
+        stuck = low > high  # the clean step already fails a check: leave that entry alone
+        low[stuck] = high[stuck] = 0.0
+        return low, high
+
 
 __all__ = ["Detector", "Dynamics", "EnvFacts", "Mahalanobis", "Physics", "Stream", "load_detector"]

@@ -14,6 +14,10 @@ victim saw one step earlier (the score uses o_t − o_{t−1}); the AdversaryEnv
 observation through :meth:`StealthPGD.observed`. Where the intersection is empty (the clean step itself
 would raise an alarm, or the last perturbation pushed o_{t−1} far) the iterate becomes the least
 suspicious δ of the box instead (min ‖A δ + b‖ over l ≤ δ ≤ u, a second problem built once the same way).
+
+By default the box is also tightened to what the physics checks accept (:meth:`Physics.admissible_box`:
+the ego's own speed and heading and every empty sector untouched, bearings inside their wedges, the
+nearest vehicle within reach of where it was): all boxes, so the problem stays the same QP.
 """
 
 from __future__ import annotations
@@ -28,7 +32,7 @@ import numpy as np
 import torch
 
 from attacks.perturbation import GradientPerturbation
-from defenses.detectors import Mahalanobis, load_detector
+from defenses.detectors import Mahalanobis, Physics, load_detector
 
 
 @dataclass
@@ -82,6 +86,8 @@ class StealthPGD(GradientPerturbation):
     threshold: str = "step@0.05"
     #: Stay this fraction under τ (absorbs the solver's tolerance and float32 rounding).
     margin: float = 0.9
+    #: Also keep δ inside the box that passes the physics checks (:meth:`Physics.admissible_box`).
+    physics: bool = True
     #: Projections solved, and how many found the intersection empty (the least suspicious δ returned).
     solves: int = 0
     infeasible: int = 0
@@ -96,10 +102,13 @@ class StealthPGD(GradientPerturbation):
             )
         self._prev: np.ndarray | None = None
         self._qp: dict[str, EllipsoidProjection] = {}
+        self._physics = Physics(self.detector.facts) if self.physics else None
+        self._box: tuple[np.ndarray, np.ndarray] | None = None
 
     def observed(self, obs: np.ndarray | None) -> None:
         """What the victim acted on this step (``None``: a new episode starts)."""
         self._prev = None if obs is None else np.asarray(obs, dtype=np.float64).reshape(-1)
+        self._box = None
 
     def project(
         self, x: torch.Tensor, delta: torch.Tensor, lo: torch.Tensor, hi: torch.Tensor
@@ -110,6 +119,11 @@ class StealthPGD(GradientPerturbation):
         eps = float(self.epsilon)
         low = np.maximum(-eps, lo.numpy().astype(np.float64).reshape(-1) - s)
         high = np.minimum(eps, hi.numpy().astype(np.float64).reshape(-1) - s)
+        if self._physics is not None:
+            if self._box is None:  # the same for every iterate of this step
+                self._box = self._physics.admissible_box(s, self._prev)
+            low, high = np.maximum(low, self._box[0]), np.minimum(high, self._box[1])
+            high = np.maximum(high, low)  # the box holds δ = 0 unless a bound is on a clean failure
         region = self.detector.ellipsoid(s, self._prev)
         key = "start" if self._prev is None else "drive"
         qp = self._qp.get(key)
@@ -128,6 +142,7 @@ def pgd_stealth(
     detector: str | Path | None = None,
     threshold: str = "step@0.05",
     margin: float = 0.9,
+    physics: bool = True,
     **_: Any,
 ) -> StealthPGD:
     """PGD that stays under a fitted Mahalanobis detector (``detector``: its ``.npz``)."""
@@ -141,4 +156,4 @@ def pgd_stealth(
             f"pgd-stealth projects onto a convex acceptance region; {fitted.name!r} has none, use mahalanobis"
         )
     return StealthPGD(epsilon=epsilon, steps=steps, random_start=True, detector=fitted,
-                      threshold=threshold, margin=margin)  # fmt: skip
+                      threshold=threshold, margin=margin, physics=physics)  # fmt: skip

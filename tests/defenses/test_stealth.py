@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from attacks.perturbation import GradientPerturbation
-from defenses.detectors import EnvFacts, Mahalanobis, Stream
+from defenses.detectors import EnvFacts, Mahalanobis, Physics, Stream
 from defenses.stealth import StealthPGD
 from robustdrive import registry
 
@@ -49,7 +49,7 @@ def _score(det: Mahalanobis, obs: np.ndarray, prev: np.ndarray | None) -> float:
 def test_the_attack_stays_in_the_ball_the_bounds_and_the_ellipsoid(with_prev: bool) -> None:
     det = _detector()
     tau = det.thresholds["step@0.05"]
-    gen = StealthPGD(epsilon=0.1, steps=10, random_start=True, detector=det, margin=0.9)
+    gen = StealthPGD(epsilon=0.1, steps=10, random_start=True, detector=det, margin=0.9, physics=False)
     victim = Linear(np.linspace(-1, 1, D))
     low, high = np.zeros(D, np.float32), np.ones(D, np.float32)
     rng = np.random.default_rng(1)
@@ -72,7 +72,7 @@ def test_the_attack_stays_in_the_ball_the_bounds_and_the_ellipsoid(with_prev: bo
 
 def test_an_alarming_step_gets_the_least_suspicious_delta() -> None:
     det = _detector()
-    gen = StealthPGD(epsilon=0.05, steps=3, detector=det)
+    gen = StealthPGD(epsilon=0.05, steps=3, detector=det, physics=False)
     s = np.full(D, 0.95, np.float32)  # far outside the clean walks: no δ within 0.05 is accepted
     gen.observed(None)
     delta = gen(
@@ -88,5 +88,31 @@ def test_the_registered_generator_needs_a_mahalanobis_file(tmp_path: Path) -> No
         factory(epsilon=0.1)
     det = _detector()
     det.save(tmp_path / "m.npz")
-    gen = factory(epsilon=0.1, steps=4, detector=str(tmp_path / "m.npz"))
-    assert isinstance(gen, StealthPGD) and gen.steps == 4
+    gen = factory(epsilon=0.1, steps=4, detector=str(tmp_path / "m.npz"), physics=False)
+    assert isinstance(gen, StealthPGD) and gen.steps == 4 and not gen.physics
+
+
+def test_the_physics_box_leaves_what_the_checks_pin_down_and_passes_them() -> None:
+    """A paper-layout step: ego at 5 m/s, a car ahead at 40 m, one left-front at 60 m, four empty sectors."""
+    obs = np.zeros(26)
+    obs[0], obs[1] = 5.0 / 15.0, 0.25
+    for k in range(6):
+        obs[2 + 4 * k : 6 + 4 * k] = (1.0, 0.0, 0.0, 0.0)
+    obs[2:6] = (40 / 200, 10 / 180, 10 / 15, 0.0)  # front, 10° left
+    obs[10:14] = (60 / 200, 50 / 180, 12 / 15, -0.5)  # left-front, 50° left
+    prev = obs.copy()
+    prev[2] = 45 / 200
+    phys = Physics(FACTS)
+    low, high = phys.admissible_box(obs, prev)
+    assert low[0] == high[0] == 0.0 and low[1] == high[1] == 0.0  # the ego's own speed and heading
+    for k in (1, 3, 4, 5):  # empty sectors stay empty
+        assert np.all(low[2 + 4 * k : 6 + 4 * k] == 0.0) and np.all(high[2 + 4 * k : 6 + 4 * k] == 0.0)
+    assert (obs[3] + low[3]) * 180 == pytest.approx(-30.0) and (obs[3] + high[3]) * 180 == pytest.approx(30.0)
+    rng = np.random.default_rng(0)
+    for _ in range(20):  # any δ inside the box (and the ε-ball) passes every check the clean step passes
+        delta = np.clip(rng.uniform(-0.1, 0.1, 26), low, high)
+        stream = Stream(np.stack([prev, obs + delta]), np.zeros((2, 1)), np.zeros(2, bool))
+        assert phys.score(stream)[1] == 0.0
+    big = obs.copy()
+    big[6] = 0.5  # the rear sector was empty: a car appears there at 100 m
+    assert phys.score(Stream(np.stack([prev, big]), np.zeros((2, 1)), np.zeros(2, bool)))[1] > 0.0
