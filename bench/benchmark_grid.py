@@ -1,0 +1,79 @@
+"""Experiment-grid cost: wall time of a small grid with 1 and 2 workers (the scaling), the cost of one
+adversary training and one cell evaluation, and the projected wall time of ``table1.yaml`` (target
+≤ 15 minutes for one seed on 2 cores). A benchmark script, not a test.
+
+    python bench/benchmark_grid.py [--timesteps 12000] [--episodes 100] [--json PATH]
+
+The grid: zoo:ppo-paper under no attack, RA (FGSM) and the sparse adversary (FGSM), p = 0.5. Each
+worker count runs it from scratch in a fresh temporary folder.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+TARGET_TABLE1_MIN = 15.0
+
+
+def _grid(timesteps: int, episodes: int) -> dict[str, Any]:
+    return {
+        "name": "bench",
+        "base": {"victim": "zoo:ppo-paper", "timesteps": timesteps, "episodes": episodes},
+        "axes": {"method": [{"name": "No Attack", "attack": "none"},
+                            {"name": "RA FGSM", "attack": "random", "pg": "fgsm"},
+                            {"name": "Ours FGSM", "attack": "sparse", "pg": "fgsm"},
+                            {"name": "Ours FGSM 2", "attack": "sparse", "pg": "fgsm", "seed": 1}]},
+    }  # fmt: skip
+
+
+def _run(workers: int, timesteps: int, episodes: int) -> dict[str, Any]:
+    from robustdrive.experiments import Experiment, run_benchmark
+
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp)
+        t0 = time.perf_counter()
+        run_benchmark(Experiment.from_dict(_grid(timesteps, episodes)), out, workers=workers)
+        wall = time.perf_counter() - t0
+        train = [json.loads(p.read_text())["seconds"] for p in out.glob("adversaries/*/train.json")]
+        evals = [json.loads(p.read_text())["seconds"] for p in out.glob("cells/*/timing.json")]
+    return {"workers": workers, "wall_s": wall, "train_s": train, "eval_s": sorted(evals)}
+
+
+def main() -> None:
+    """Run the grid with 1 and 2 workers and print the figures."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--timesteps", type=int, default=12_000, help="adversary training steps")
+    parser.add_argument("--episodes", type=int, default=100, help="evaluation episodes a cell")
+    parser.add_argument("--json", help="also write the figures here")
+    args = parser.parse_args()
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    runs = [_run(w, args.timesteps, args.episodes) for w in (1, 2)]
+    one, two = runs
+    train = sum(one["train_s"]) / len(one["train_s"])
+    evaluate = sum(one["eval_s"]) / len(one["eval_s"])
+    speedup = one["wall_s"] / two["wall_s"]
+    # table1: 20 adversaries to train and 32 cells to evaluate (tests/experiments/test_grid.py), its
+    # one-worker time divided by the speed-up measured here.
+    projected = (20 * train + 32 * evaluate) / speedup / 60
+    rows = [
+        ("grid wall time, 1 worker", f"{one['wall_s']:.0f} s", "-"),
+        ("grid wall time, 2 workers", f"{two['wall_s']:.0f} s", f"{speedup:.2f}x speed-up"),
+        ("one adversary training (1 worker)", f"{train:.0f} s", f"{args.timesteps} steps"),
+        ("one cell evaluation (1 worker)", f"{evaluate:.1f} s", f"{args.episodes} episodes, mean of 4 cells"),
+        ("table1.yaml projected, 2 workers", f"{projected:.1f} min", f"target <= {TARGET_TABLE1_MIN:g} min"),
+    ]  # fmt: skip
+    width = max(len(r[0]) for r in rows)
+    for name, value, note in rows:
+        print(f"{name:<{width}}  {value:>9}  {note}")
+    if args.json:
+        Path(args.json).write_text(json.dumps({"runs": runs, "table1_projected_min": projected}, indent=1))
+
+
+if __name__ == "__main__":
+    main()
