@@ -23,6 +23,10 @@ if TYPE_CHECKING:
     from robustdrive.experiments.report import Entry, Group
 
 
+#: Colour of the 95% intervals (grey, so that the paper's black ticks stand out).
+CI_COLOR = "0.55"
+
+
 def _plt() -> Any:
     import matplotlib
 
@@ -41,7 +45,7 @@ def _paper_ticks(ax: Axes, pos: np.ndarray, entries: list[Entry], size: float, f
     have = [(float(p), e.paper) for p, e in zip(pos, entries, strict=True) if e.paper is not None]
     if have:
         ax.scatter([p for p, _ in have], [v for _, v in have], marker="_", s=size, color="black", zorder=3,
-                   label="paper" if first else None)  # fmt: skip
+                   linewidths=2.5, label="paper" if first else None)  # fmt: skip
 
 
 def _save(fig: Any, path: Path) -> Path:
@@ -73,7 +77,7 @@ def fig3(exp: dict[str, Any], groups: list[Group], table: list[Entry], run: Path
             es = [next(e for e in table if e.row == v and e.column == column and e.metric == metric)
                   for v in victims]  # fmt: skip
             pos = x + (i - (len(ours) - 1) / 2) * width
-            ax.bar(pos, [e.mean for e in es], width, yerr=_errorbars(es), capsize=3,
+            ax.bar(pos, [e.mean for e in es], width, yerr=_errorbars(es), capsize=3, ecolor=CI_COLOR,
                    label=column.replace("Ours", "sparse"))  # fmt: skip
             _paper_ticks(ax, pos, es, 300, first=i == 0)
         ax.set_xticks(x, victims)
@@ -94,6 +98,10 @@ def _monitor_curve(path: Path) -> tuple[np.ndarray, np.ndarray]:
     return steps, np.array([float(r["r"]) for r in rows])
 
 
+#: Fig. 4's smoothing window (episodes), the paper's "convolutional smoothing".
+SMOOTH_EPISODES = 50
+
+
 def _smooth(values: np.ndarray, window: int) -> np.ndarray:
     window = max(1, min(window, len(values)))
     return np.convolve(values, np.ones(window) / window, mode="valid")
@@ -107,28 +115,24 @@ def fig4(exp: dict[str, Any], groups: list[Group], table: list[Entry], run: Path
     store = adversary_store(run)
     plt = _plt()
     fig, ax = plt.subplots(figsize=(6.5, 4))
-    drawn = 0
+    drawn: set[str] = set()
     for g in groups:
         label = " / ".join(g.labels[a] for a in rows) if rows else "adversary"
-        color = None
         for key in g.train_keys:
             monitor = store / key / "monitor.csv"
-            if not monitor.is_file():
+            if key in drawn or not monitor.is_file():
                 continue
             steps, rewards = _monitor_curve(monitor)
             if len(rewards) == 0:
                 continue
-            window = 50
-            smooth = _smooth(rewards, window)
-            (line,) = ax.plot(steps[len(steps) - len(smooth) :], smooth, color=color, lw=1.4,
-                              label=label if color is None else None)  # fmt: skip
-            color = line.get_color()
-            drawn += 1
+            smooth = _smooth(rewards, SMOOTH_EPISODES)
+            ax.plot(steps[len(steps) - len(smooth) :], smooth, lw=1.4, label=label)
+            drawn.add(key)
     if not drawn:
         plt.close(fig)
         return None
     ax.set_xlabel("adversary training steps")
-    ax.set_ylabel("reward (collisions), moving average of 50 episodes")
+    ax.set_ylabel(f"reward (collisions), mean of {SMOOTH_EPISODES} episodes")
     ax.set_ylim(-0.02, 1.02)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
@@ -193,7 +197,8 @@ def _density_panel(
             continue
         pos = x[[j for j, _ in have]] + (i - (len(flows) - 1) / 2) * width
         found = [e for _, e in have]
-        ax.bar(pos, [e.mean for e in found], width, yerr=_errorbars(found), capsize=2, label=flow)
+        ax.bar(pos, [e.mean for e in found], width, yerr=_errorbars(found), capsize=2, ecolor=CI_COLOR,
+               label=flow)  # fmt: skip
         _paper_ticks(ax, pos, found, 120, first=i == 0)
     ax.set_xticks(x, methods, rotation=45, ha="right", fontsize=8)
     ax.set_ylim(0, 1.05)
