@@ -25,7 +25,7 @@ import yaml
 from attacks.adversary_env import AdversaryConfig, AdversaryEnv
 from attacks.methods import Attack, AttackSettings
 from robustdrive import registry
-from robustdrive.evaluation import EpisodeRecord, StepTrace, attack_metrics
+from robustdrive.evaluation import EpisodeRecord, attack_metrics
 from robustdrive.evaluation.parallel import map_parallel
 from robustdrive.io import atomic_write_text
 
@@ -191,7 +191,7 @@ def evaluate_attack(
     for c in chunks:
         path = chunk_path(c)
         if path.is_file():
-            done[c.start] = [record_from_dict(d) for d in json.loads(path.read_text())]
+            done[c.start] = [EpisodeRecord.from_dict(d) for d in json.loads(path.read_text())]
             if on_chunk:
                 on_chunk(len(c))
         else:
@@ -226,19 +226,6 @@ def record_pictures(s: AttackSettings, adversary: Path | None, out: Path, k: int
     finally:
         env.close()
     return paths
-
-
-def record_from_dict(d: dict[str, Any]) -> EpisodeRecord:
-    """An :class:`EpisodeRecord` back from its JSON form."""
-    d = dict(d)
-    trace = []
-    for t in d.pop("trace", []):
-        t = dict(t)
-        for key in ("lure", "clean_action", "executed_action", "observation"):
-            if t.get(key) is not None:
-                t[key] = tuple(t[key])
-        trace.append(StepTrace(**t))
-    return EpisodeRecord(**d, trace=tuple(trace))
 
 
 def summary(s: AttackSettings, records: list[EpisodeRecord], adversary: Path | None = None) -> dict[str, Any]:

@@ -35,10 +35,10 @@ def main(argv: list[str] | None = None) -> int:
     import torch
 
     from attacks.perturbation import GradientPerturbation
-    from attacks.runner import record_from_dict
     from defenses.detectors import Mahalanobis, Stream, load_detector
     from defenses.stealth import StealthPGD
     from robustdrive.envs.observation import bounds
+    from robustdrive.evaluation import EpisodeRecord
     from robustdrive.victims import load_victim
 
     torch.set_num_threads(1)
@@ -46,7 +46,7 @@ def main(argv: list[str] | None = None) -> int:
     if not folder.is_dir():
         raise SystemExit(f"{folder} does not exist: fit detectors first (robustdrive detect --victim ...)")
     records = json.loads((folder.parent / "clean-calibrate" / "records.json").read_text())
-    streams = [Stream.of(record_from_dict(d)) for d in records[:20]]
+    streams = [Stream.of(EpisodeRecord.from_dict(d)) for d in records[:20]]
     steps = sum(len(s.obs) for s in streams)
     fig: dict[str, float] = {}
     for path in sorted(folder.glob("*.npz")):

@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from attacks.methods import AttackSettings
-from attacks.runner import make_attack, record_from_dict
+from attacks.runner import make_attack
 from defenses.detectors import Detector, EnvFacts, Stream, load_detector, make_detector
 from robustdrive import registry
 from robustdrive.evaluation import EpisodeRecord, attack_metrics, bootstrap_mean, proportion
@@ -43,7 +43,7 @@ def _runs_records(
     s: AttackSettings, out: Path, workers: int, adversary: Path | None, progress: Callable[[str], None] | None
 ) -> list[EpisodeRecord]:
     make_attack(s.attack).run(s, out, workers=workers, adversary=adversary, progress=progress)
-    return [record_from_dict(d) for d in json.loads((out / "records.json").read_text())]
+    return [EpisodeRecord.from_dict(d) for d in json.loads((out / "records.json").read_text())]
 
 
 def clean_settings(s: AttackSettings, first_seed: int, episodes: int) -> AttackSettings:

@@ -11,10 +11,11 @@ import numpy as np
 import pytest
 
 from attacks.methods import AttackSettings
-from attacks.runner import record_from_dict, run_attack
+from attacks.runner import run_attack
 from defenses.detect import CALIBRATION_SEED, FIT_SEED, env_facts
 from defenses.detectors import Detector, Dynamics, Physics, Stream, load_detector, make_detector
 from robustdrive.envs.observation import bounds
+from robustdrive.evaluation import EpisodeRecord
 
 NAMES = ("dynamics", "mahalanobis", "physics")
 BASE = AttackSettings(attack="none", victim="zoo:ppo-paper", env="robustdrive/LeftTurn-v0")
@@ -23,7 +24,9 @@ BASE = AttackSettings(attack="none", victim="zoo:ppo-paper", env="robustdrive/Le
 def _clean(tmp: Path, name: str, seed: int, episodes: int) -> list[Stream]:
     s = dataclasses.replace(BASE, eval_seed=seed, episodes=episodes)
     run_attack(s, tmp / name)
-    return [Stream.of(record_from_dict(d)) for d in json.loads((tmp / name / "records.json").read_text())]
+    return [
+        Stream.of(EpisodeRecord.from_dict(d)) for d in json.loads((tmp / name / "records.json").read_text())
+    ]
 
 
 @pytest.fixture(scope="module")
@@ -115,7 +118,7 @@ def test_records_without_observations_are_refused() -> None:
            "mean_speed": 1.0, "collision_source": None, "sumo_seed": 1, "attacks": 0,
            "trace": [{"step": 0, "attacked": False, "lure": None, "clean_action": [0.1],
                       "executed_action": [0.1], "linf": 0.0, "l2": 0.0, "budget_left": 5}]}  # fmt: skip
-    record = record_from_dict(old)  # a record from before detectors still loads
+    record = EpisodeRecord.from_dict(old)  # a record from before detectors still loads
     assert record.trace[0].observation is None and not record.trace[0].forced
     with pytest.raises(ValueError, match="no observations"):
         Stream.of(record)
