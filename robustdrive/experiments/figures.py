@@ -133,7 +133,8 @@ def fig4(exp: dict[str, Any], groups: list[Group], table: list[Entry], run: Path
         return None
     ax.set_xlabel("adversary training steps")
     ax.set_ylabel(f"reward (collisions), mean of {SMOOTH_EPISODES} episodes")
-    ax.set_ylim(-0.02, 1.02)
+    top = max(np.max(line.get_ydata()) for line in ax.get_lines())
+    ax.set_ylim(-0.01, min(1.02, float(top) * 1.25 + 0.02))
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     ax.set_title("Fig. 4: adversary training reward under different Γ", fontsize=10)

@@ -175,7 +175,8 @@ def markdown(exp: dict[str, Any], table: list[Entry], pending: int) -> str:
     has_paper = any(e.paper is not None for e in table)
     head = [" / ".join(rows) or "", "metric"]
     for c in col_labels:
-        head += [c, "paper"] if has_paper else [c]
+        name = "robustdrive" if c == SINGLE else c
+        head += [name, "paper"] if has_paper else [name]
     lines = [f"## {spec.get('title') or exp['name']}", ""]
     if exp.get("description"):
         lines += [str(exp["description"]).strip(), ""]
