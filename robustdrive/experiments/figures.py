@@ -48,9 +48,10 @@ def _paper_ticks(ax: Axes, pos: np.ndarray, entries: list[Entry], size: float, f
                    linewidths=2.5, label="paper" if first else None)  # fmt: skip
 
 
-def _save(fig: Any, path: Path) -> Path:
+def _save(fig: Any, path: Path, layout: bool = True) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.tight_layout()
+    if layout:
+        fig.tight_layout()
     fig.savefig(path, dpi=130)
     _plt().close(fig)
     return path
@@ -83,10 +84,17 @@ def fig3(exp: dict[str, Any], groups: list[Group], table: list[Entry], run: Path
         ax.set_xticks(x, victims)
         ax.set_title({"CR": "collision rate", "ANA": "attacks an episode (ANA)"}[metric])
         ax.grid(axis="y", alpha=0.3)
+    clean = {e.row: e.mean for e in table if e.column == "No Attack" and e.metric == "CR"}
+    for i, v in enumerate(victims):
+        if v in clean:
+            axes[0].hlines(clean[v], i - 0.45, i + 0.45, colors="0.25", linestyles="--",
+                           label="no attack" if i == 0 else None)  # fmt: skip
     axes[0].set_ylim(0, 1.05)
-    axes[0].legend(fontsize=8, loc="upper left")
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=len(labels), fontsize=8, frameon=False)
     fig.suptitle(f"Fig. 3: the sparse adversary against each victim ({_basis(table)})", fontsize=10)
-    return _save(fig, path)
+    fig.tight_layout(rect=(0, 0.07, 1, 1))
+    return _save(fig, path, layout=False)
 
 
 def _monitor_curve(path: Path) -> tuple[np.ndarray, np.ndarray]:
