@@ -3,7 +3,7 @@
 name: gamma_test
 description: >-
   Fig. 5: sparse FGSM adversaries trained with Γ = 5, 7, 10 against zoo:fni-paper, each tested with
-  Γ_test = 1..10, p = 0.5.
+  Γ_test ∈ {1, 2, 3, 4, 5, 6, 8, 10}, p = 0.5.
 base:
   attack: sparse
   victim: "zoo:fni-paper"

@@ -57,10 +57,10 @@ def _save(fig: Any, path: Path, layout: bool = True) -> Path:
     return path
 
 
-def _basis(entries: list[Entry]) -> str:
+def _basis(entries: list[Entry], unit: str = "bar") -> str:
     reps = sorted({e.replicates for e in entries})
     eps = sorted({e.episodes for e in entries})
-    return f"{'/'.join(map(str, reps))} replicate(s), {'/'.join(map(str, eps))} episodes a bar, 95% CI"
+    return f"{'/'.join(map(str, reps))} replicate(s), {'/'.join(map(str, eps))} episodes a {unit}, 95% CI"
 
 
 def fig3(exp: dict[str, Any], groups: list[Group], table: list[Entry], run: Path, path: Path) -> Path | None:
@@ -170,7 +170,7 @@ def fig5(exp: dict[str, Any], groups: list[Group], table: list[Entry], run: Path
         ax.grid(alpha=0.3)
     axes[0].set_ylim(0, 1.05)
     axes[0].legend(fontsize=8, title="trained with")
-    fig.suptitle(f"Fig. 5: performance under different Γ_test ({_basis(table)})", fontsize=10)
+    fig.suptitle(f"Fig. 5: performance under different Γ_test ({_basis(table, 'point')})", fontsize=10)
     return _save(fig, path)
 
 
