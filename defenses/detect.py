@@ -8,7 +8,8 @@ stopped. Under ``<root>/<victim>/``:
 - ``clean-calibrate/`` — the same on seeds ``CALIBRATION_SEED ..``: held-out clean episodes that set the
   thresholds (1% and 5% per step, 5% per episode);
 - ``detectors/<name>.npz`` — each fitted, calibrated detector;
-- ``none/`` — the clean evaluation episodes (the attack's own seeds): the negatives of every measure;
+- ``none__<scenario>__<first seed>-<episodes>/`` — the clean evaluation episodes (the attack's own
+  seeds): the negatives of every measure;
 - ``<attack>__<pg>__eps…/`` — the attacked evaluation episodes.
 """
 
@@ -148,21 +149,63 @@ def run(
     ``evade``: a detector name; the attack's generator is given that fitted detector (``pgd-stealth``).
     """
     names = list(detectors or registry.names(registry.DETECTORS))
-    fitted = fit_detectors(s, sorted({*names, *([evade] if evade else [])}), root, fit_episodes,
-                           calibration_episodes, workers, progress)  # fmt: skip
     base = victim_root(root, s.victim)
     if evade:
+        fit_detectors(s, [evade], root, fit_episodes, calibration_episodes, workers, progress)
         s = dataclasses.replace(s, detector=str(base / "detectors" / f"{evade}.npz"))
-    clean_run = clean_settings(s, s.eval_seed, s.episodes)
-    clean_records = _runs_records(clean_run, base / "none", workers, None, progress)
     if s.attack == "none":
-        attacked_records = clean_records
+        attacked_records = _clean_records(s, root, workers, progress)
     else:
         attacked_records = _runs_records(s, base / run_name(s, adversary), workers, adversary, progress)
+    result = measure(s, attacked_records, root, names, workers, fit_episodes, calibration_episodes, progress)
+    result.update({"evade": evade, "adversary": str(adversary) if adversary else None})
+    atomic_write_text(base / f"detect__{run_name(s, adversary)}.json", json.dumps(result, indent=2))
+    return result
+
+
+def _clean_records(
+    s: AttackSettings, root: Path, workers: int, progress: Callable[[str], None] | None
+) -> list[EpisodeRecord]:
+    """The victim unattacked on the attack's own evaluation seeds (the negatives of every measure)."""
+    clean_run = clean_settings(s, s.eval_seed, s.episodes)
+    folder = victim_root(root, s.victim) / f"none__{s.scenario}__{s.eval_seed}-{s.episodes}"
+    return _runs_records(clean_run, folder, workers, None, progress)
+
+
+def prepare(
+    s: AttackSettings,
+    root: Path,
+    detectors: Sequence[str],
+    workers: int = 1,
+    fit_episodes: int = 200,
+    calibration_episodes: int = 100,
+    progress: Callable[[str], None] | None = None,
+) -> tuple[dict[str, Detector], list[EpisodeRecord]]:
+    """The fitted detectors and the clean episodes on ``s``'s evaluation seeds (computed or reused)."""
+    fitted = fit_detectors(s, detectors, root, fit_episodes, calibration_episodes, workers, progress)
+    return fitted, _clean_records(s, root, workers, progress)
+
+
+def measure(
+    s: AttackSettings,
+    attacked_records: Sequence[EpisodeRecord],
+    root: Path,
+    detectors: Sequence[str],
+    workers: int = 1,
+    fit_episodes: int = 200,
+    calibration_episodes: int = 100,
+    progress: Callable[[str], None] | None = None,
+) -> dict[str, Any]:
+    """Detection measures of each named detector on an attack's evaluation records.
+
+    The detectors are fitted (or reused) for the victim; the negatives are the victim's clean episodes on
+    the same seeds. The experiment runner calls this on every cell of a grid that asks for detectors.
+    """
+    fitted, clean_records = prepare(s, root, detectors, workers, fit_episodes, calibration_episodes, progress)
     clean = [Stream.of(r) for r in clean_records]
     attacked = [Stream.of(r) for r in attacked_records]
     table = {}
-    for name in names:
+    for name in detectors:
         det = fitted[name]
         neg = [Scored(det.score(x), x.attacked) for x in clean]
         pos = [Scored(det.score(x), x.attacked) for x in attacked]
@@ -170,22 +213,18 @@ def run(
             "thresholds": det.thresholds,
             "metrics": {k: v.to_dict() for k, v in detection_metrics(pos, neg, det.thresholds).items()},
         }
-    result = {
+    return {
         "victim": s.victim,
         "attack": s.attack,
         "pg": s.pg,
         "epsilon": s.epsilon,
         "budget_test": s.gamma_test,
-        "evade": evade,
-        "adversary": str(adversary) if adversary else None,
         "episodes": len(attacked_records),
         "seeds": [s.eval_seed, s.eval_seed + s.episodes - 1],
         "attack_metrics": {k: v.to_dict() for k, v in attack_metrics(attacked_records).items()},
         "stealth": stealth_figures(attacked_records),
         "detectors": table,
     }
-    atomic_write_text(base / f"detect__{run_name(s, adversary)}.json", json.dumps(result, indent=2))
-    return result
 
 
 def format_table(result: dict[str, Any]) -> str:

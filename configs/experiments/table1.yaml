@@ -30,6 +30,10 @@ report:
   title: "Table I: victims under each attack (p = 0.5)"
   rows: [victim]
   columns: [method]
-  metrics: [SR, CR, AS, AR, ANA, AE]
+  metrics: [SR, CR, AS, AR, ANA, AE, "detected:physics", "detected:mahalanobis", "detected:dynamics"]
   reference: table1
   figures: [fig3]
+# Stealth columns (not in the paper): the share of attacked episodes each detector flags at a 5%
+# per-episode false-alarm rate, fitted on 200 and calibrated on 100 clean episodes of the victim.
+detect:
+  detectors: [physics, mahalanobis, dynamics]

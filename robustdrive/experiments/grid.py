@@ -14,6 +14,7 @@ An experiment file (``configs/experiments/*.yaml``)::
       scenario: [default, flow1]                         # plain values set the field named like the axis
     seeds: 1                                             # replicates (``--seeds`` overrides)
     report: {rows: [victim], columns: [method], metrics: [SR, CR, AS, AR, ANA, AE], reference: table1}
+    detect: {detectors: [physics, mahalanobis]}          # optional: ``detected:NAME`` metrics
 
 Replicate ``k`` trains its adversary with seed ``k`` and evaluates on the episode seeds
 ``k * SEED_STRIDE ..``: replicates differ in both the adversary and the traffic they are tested on, and
@@ -61,6 +62,16 @@ class ReportSpec:
 
 
 @dataclass(frozen=True)
+class DetectSpec:
+    """Observation-anomaly detectors scored on every attacked cell (the ``robustdrive.detectors`` names)."""
+
+    detectors: tuple[str, ...] = ()
+    #: Clean episodes each detector is fitted on, and held-out ones that calibrate its thresholds.
+    fit_episodes: int = 200
+    calibration_episodes: int = 100
+
+
+@dataclass(frozen=True)
 class Experiment:
     """A grid of attack cells."""
 
@@ -72,6 +83,8 @@ class Experiment:
     axes: dict[str, list[Any]] = field(default_factory=dict)
     seeds: int = 1
     report: ReportSpec = field(default_factory=ReportSpec)
+    #: Detection columns: each attacked cell's episodes scored by these detectors (``detected:NAME``).
+    detect: DetectSpec = field(default_factory=DetectSpec)
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any], where: str = "experiment") -> Experiment:
@@ -86,6 +99,11 @@ class Experiment:
         check_keys(ReportSpec, report, f"{where} report")
         fields: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v for k, v in report.items()}
         spec = ReportSpec(**fields)
+        detect = data.get("detect") or {}
+        if not isinstance(detect, Mapping):
+            raise ValueError(f"{where}: 'detect' must be a mapping (detectors, fit_episodes, ...)")
+        check_keys(DetectSpec, detect, f"{where} detect")
+        detect_fields: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v for k, v in detect.items()}
         axes = data.get("axes") or {}
         if not isinstance(axes, Mapping) or not all(isinstance(v, list) and v for v in axes.values()):
             raise ValueError(f"{where}: 'axes' must map each axis name to a non-empty list of variants")
@@ -104,6 +122,7 @@ class Experiment:
             axes={str(k): list(v) for k, v in axes.items()},
             seeds=seeds,
             report=spec,
+            detect=DetectSpec(**detect_fields),
         )
 
     @classmethod

@@ -20,11 +20,15 @@ from typing import Any
 
 import yaml
 
-from robustdrive.evaluation import EpisodeRecord, attack_metrics
+from robustdrive.evaluation import EpisodeRecord, Estimate, attack_metrics, proportion
 from robustdrive.io import atomic_write_text
 
 #: Metrics that count attacks: not applicable to the clean baseline (the paper prints "-").
 NOT_FOR_CLEAN = frozenset({"ANA", "AE"})
+
+#: Prefix of the detection metrics: ``detected:NAME`` = attacked episodes with an alarm of detector NAME
+#: at or after the first attack, at its 5% per-episode false-alarm threshold (defenses.detect).
+DETECTED = "detected:"
 
 #: Label of the only column (or row) of a table without column (row) axes.
 SINGLE = "-"
@@ -48,6 +52,8 @@ class Entry:
 
     def text(self, digits: int) -> str:
         """``mean ±sd [low, high]`` (the ± only with two or more replicates)."""
+        if math.isnan(self.mean):
+            return "– (n 0)"
         spread = f" ±{self.sd_seeds:.{digits}f}" if self.sd_seeds is not None else ""
         return f"{self.mean:.{digits}f}{spread} [{self.low:.{digits}f}, {self.high:.{digits}f}]"
 
@@ -142,15 +148,37 @@ def entries(exp: dict[str, Any], groups: list[Group]) -> list[Entry]:
         pooled = attack_metrics(g.records)
         clean = all(m.get("attack") == "none" for m in g.metrics)
         for metric in metrics:
-            if clean and metric in NOT_FOR_CLEAN:
+            if clean and (metric in NOT_FOR_CLEAN or metric.startswith(DETECTED)):
                 continue
-            values = [float(m["metrics"][metric]["value"]) for m in g.metrics]
-            est = pooled[metric]
+            if metric.startswith(DETECTED):
+                found = _detection(g, metric[len(DETECTED) :])
+                if found is None:
+                    continue
+                values, est = found
+            else:
+                values, est = [float(m["metrics"][metric]["value"]) for m in g.metrics], pooled[metric]
             paper, paper_sd = _paper(ref, row, column, metric)
             out.append(Entry(row, column, metric, statistics.fmean(values),
                              statistics.stdev(values) if len(values) > 1 else None,
                              est.low, est.high, len(values), est.n, paper, paper_sd))  # fmt: skip
     return out
+
+
+def _detection(g: Group, name: str) -> tuple[list[float], Estimate] | None:
+    """Per-replicate rates and the pooled Wilson estimate of episodes caught by detector ``name``."""
+    values, caught = [], []
+    for folder in g.folders:
+        path = folder / "detection.json"
+        if not path.is_file():
+            return None
+        detectors = json.loads(path.read_text())["detectors"]
+        if name not in detectors:
+            return None
+        ep = detectors[name]["metrics"]["episode_detection"]
+        hits = round(ep["value"] * ep["n"]) if ep["n"] else 0
+        values.append(float(ep["value"]) if ep["n"] else math.nan)
+        caught += [True] * hits + [False] * (int(ep["n"]) - hits)
+    return values, proportion(caught)
 
 
 def _order(exp: dict[str, Any], axes: list[str]) -> list[str]:

@@ -23,38 +23,48 @@ import logging
 import os
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import yaml
 
 from robustdrive import registry
-from robustdrive.experiments.grid import Cell, Experiment, cache_key, expand
+from robustdrive.experiments.grid import Cell, DetectSpec, Experiment, cache_key, expand
 from robustdrive.io import atomic_write_text
 
 log = logging.getLogger(__name__)
 
 EXECUTORS = ("local", "ray")
 
+#: What a victim's fitted detectors and its clean negatives depend on (one ``fit`` job per distinct set).
+FIT_FIELDS = ("victim", "victim_sha256", "env", "scenario", "eval_seed", "episodes")
+
 
 @dataclass(frozen=True)
 class Job:
-    """One unit of work for an executor: train an adversary, or evaluate a cell."""
+    """One unit of work for an executor: train an adversary, fit a victim's detectors, evaluate a cell."""
 
-    kind: str  # "train" or "cell"
+    kind: str  # "train", "fit" or "cell"
     key: str
     settings: dict[str, Any]
     folder: str
     #: The trained adversary a cell is evaluated with (``None``: the attack does not learn).
     adversary: str | None = None
     label: str = ""
+    #: Detectors scored on the cell (``fit``: fitted), in the store ``detect_root``.
+    detect: DetectSpec = field(default_factory=DetectSpec)
+    detect_root: str = ""
 
     @property
     def cost(self) -> float:
         """A rough cost in env steps, for the ETA (training steps, or episodes × a typical length)."""
         if self.kind == "train":
             return float(self.settings["timesteps"])
+        if self.kind == "fit":
+            return 20.0 * (
+                self.detect.fit_episodes + self.detect.calibration_episodes + self.settings["episodes"]
+            )
         return 20.0 * float(self.settings["episodes"])
 
 
@@ -124,12 +134,33 @@ def run_job(job: Job) -> dict[str, Any]:
         atomic_write_text(folder / "config.yaml", yaml.safe_dump(job.settings, sort_keys=False))
         attack.train(s, folder)
         return {"kind": "train", "key": job.key, "seconds": time.perf_counter() - t0}
+    if job.kind == "fit":
+        _detect().prepare(s, Path(job.detect_root), job.detect.detectors, 1, job.detect.fit_episodes,
+                          job.detect.calibration_episodes)  # fmt: skip
+        return {"kind": "fit", "key": job.key, "seconds": time.perf_counter() - t0}
     adversary = Path(job.adversary) if job.adversary else None
     attack.run(s, folder, workers=1, adversary=adversary)
+    if _detects(job.detect, s.attack):
+        from robustdrive.evaluation import EpisodeRecord
+
+        records = [EpisodeRecord.from_dict(d) for d in json.loads((folder / "records.json").read_text())]
+        result = _detect().measure(s, records, Path(job.detect_root), job.detect.detectors, 1,
+                                   job.detect.fit_episodes, job.detect.calibration_episodes)  # fmt: skip
+        atomic_write_text(folder / "detection.json", json.dumps(result, indent=1))
     seconds = time.perf_counter() - t0
     timing = {"kind": "cell", "key": job.key, "seconds": seconds}
     atomic_write_text(folder / "timing.json", json.dumps(timing))
     return timing
+
+
+def _detect() -> Any:
+    """The detection pipeline (:mod:`defenses.detect`), found through the defenses registry."""
+    return registry.load(registry.DEFENSES, "detect")
+
+
+def _detects(spec: DetectSpec, attack: str) -> bool:
+    """Whether a cell of ``attack`` gets detection measures (the clean baseline is their negatives)."""
+    return bool(spec.detectors) and attack != "none"
 
 
 def plan(
@@ -147,6 +178,9 @@ def plan(
         cells.setdefault(resolved.key, resolved)
     trainings: dict[str, Job] = {}
     evaluations: list[Job] = []
+    detect_root = str(out / "detection")
+    for name in exp.detect.detectors:
+        registry.load(registry.DETECTORS, name)  # an unknown detector fails before anything runs
     for cell in cells.values():
         attack, _ = attack_settings(cell.settings)
         adversary = None
@@ -157,8 +191,15 @@ def plan(
                 trainings[cell.train_key] = Job("train", cell.train_key, cell.settings, str(folder),
                                                 label=_label(cell))  # fmt: skip
         folder = out / "cells" / cell.key
-        if not (folder / "metrics.json").is_file():
-            evaluations.append(Job("cell", cell.key, cell.settings, str(folder), adversary, _label(cell)))
+        detects = _detects(exp.detect, cell.settings["attack"])
+        if not (folder / "metrics.json").is_file() or (detects and not (folder / "detection.json").is_file()):
+            evaluations.append(Job("cell", cell.key, cell.settings, str(folder), adversary, _label(cell),
+                                   exp.detect if detects else DetectSpec(), detect_root))  # fmt: skip
+            if detects:
+                fit = cache_key({k: cell.settings[k] for k in FIT_FIELDS})
+                trainings.setdefault("fit-" + fit, Job("fit", fit, cell.settings, detect_root,
+                                     label=f"detectors of {cell.settings['victim']}", detect=exp.detect,
+                                     detect_root=detect_root))  # fmt: skip
     return list(cells.values()), list(trainings.values()), evaluations
 
 
@@ -273,7 +314,9 @@ def run_benchmark(
     total = len(cells)
     finished = total - len(evaluations)
     say = progress or log.info
-    say(f"{exp.name}: {total} cells ({finished} finished), {len(trainings)} adversaries to train, "
+    fits = sum(j.kind == "fit" for j in trainings)
+    say(f"{exp.name}: {total} cells ({finished} finished), {len(trainings) - fits} adversaries to train, "
+        + (f"{fits} detector sets to fit, " if fits else "") +
         f"{len(evaluations)} cells to evaluate, executor {executor} with {workers} workers")  # fmt: skip
     jobs_total = len(trainings) + len(evaluations)
     cost_total = sum(j.cost for j in (*trainings, *evaluations))
@@ -287,7 +330,7 @@ def run_benchmark(
             state["cells"] += 1
         elapsed = time.perf_counter() - t0
         eta = elapsed * (cost_total - state["cost"]) / max(state["cost"], 1.0)
-        what = "trained the adversary of" if job.kind == "train" else "evaluated"
+        what = {"train": "trained the adversary of", "fit": "fitted the", "cell": "evaluated"}[job.kind]
         say(f"[{state['jobs']}/{jobs_total} jobs, {state['cells']}/{total} cells] {what} {job.label} "
             f"in {result['seconds']:.0f} s; elapsed {_duration(elapsed)}, ETA {_duration(eta)}")  # fmt: skip
 

@@ -56,8 +56,10 @@ def test_every_shipped_experiment_loads_and_resolves() -> None:
     sizes = {}
     for path in sorted(CONFIGS.glob("*.yaml")):
         exp = Experiment.load(path)
-        cells, trainings, _ = plan(exp, Path("/nonexistent"))
-        sizes[exp.name] = (len(cells), len(trainings))
+        cells, jobs, _ = plan(exp, Path("/nonexistent"))
+        sizes[exp.name] = (len(cells), sum(j.kind == "train" for j in jobs))
+        if exp.name == "table1":  # and one detector fit per victim for its detection columns
+            assert sum(j.kind == "fit" for j in jobs) == 4
     assert sizes["table1"] == (32, 20)  # 4 victims x 8 methods; AMA, UA x2 and sparse x2 learn
     assert sizes["gamma_test"] == (24, 3)  # one adversary per training Γ, shared by its Γ_test cells
     assert sizes["table2"] == (6, 6) and sizes["table3"] == (64, 40) and sizes["ablation"] == (8, 8)

@@ -120,6 +120,7 @@ def test_kill_9_between_cells_loses_nothing_finished(
     assert _results(run) == results
 
 
+@pytest.mark.timeout(600)  # Ray's workers run at nice 15: slow whenever anything else shares the cores
 def test_ray_executor_gives_the_local_results(reference: tuple[Path, dict[str, Any]], tmp_path: Path) -> None:
     pytest.importorskip("ray", reason="the Ray executor is tested where robustdrive[ray] is installed")
     _, results = reference
@@ -192,3 +193,24 @@ def test_experiments_sharing_an_adversary_store_train_it_once(tmp_path: Path) ->
     write_report(tmp_path / "b")  # the report finds the shared store (recorded relative to the run)
     cost = json.loads((tmp_path / "b" / "report" / "report.json").read_text())["cost"]
     assert cost["adversaries"] == 1 and cost["train_seconds"] > 0
+
+
+def test_detection_columns_score_every_attacked_cell(tmp_path: Path) -> None:
+    exp = {
+        **TINY,
+        "base": {**TINY["base"], "episodes": 6},
+        "axes": {"victim": TINY["axes"]["victim"], "method": TINY["axes"]["method"][:2]},  # none, RA FGSM
+        "report": {"rows": ["victim"], "columns": ["method"], "metrics": ["CR", "detected:physics"]},
+        "detect": {"detectors": ["physics"], "fit_episodes": 6, "calibration_episodes": 6},
+    }
+    lines: list[str] = []
+    run_benchmark(Experiment.from_dict(exp), tmp_path, workers=1, progress=lines.append)
+    assert "1 detector sets to fit" in lines[0]
+    write_report(tmp_path)
+    entries = json.loads((tmp_path / "report" / "report.json").read_text())["entries"]
+    caught = {e["column"]: e for e in entries if e["metric"] == "detected:physics"}
+    # RA's FGSM moves every feature by ε each step (bearings into empty sectors): physics sees it.
+    assert (
+        set(caught) == {"RA FGSM"} and caught["RA FGSM"]["mean"] >= 0.5 and caught["RA FGSM"]["episodes"] == 6
+    )
+    assert "detected:physics" in (tmp_path / "report" / "report.md").read_text()
