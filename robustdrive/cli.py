@@ -120,21 +120,26 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _checkpoint(victim: str) -> str:
+    """The checkpoint file of ``zoo:NAME`` or a path, or a one-line error if there is none."""
+    from robustdrive import zoo
+
+    path = str(zoo.resolve(victim)) if victim.startswith(zoo.PREFIX) else victim
+    if not Path(path).is_file():
+        raise FileNotFoundError(f"victim checkpoint {victim!r} does not exist; pass a model .zip or zoo:NAME")
+    return path
+
+
 def cmd_evaluate(args: argparse.Namespace) -> int:
     """Clean evaluation of a victim checkpoint."""
     from tqdm import tqdm
 
-    from robustdrive import zoo
     from robustdrive.evaluation import episode_metrics
     from robustdrive.evaluation.parallel import evaluate_checkpoint
     from robustdrive.io import atomic_write_text
     from robustdrive.victims import env_for_checkpoint
 
-    path = str(zoo.resolve(args.victim)) if args.victim.startswith(zoo.PREFIX) else args.victim
-    if not Path(path).is_file():
-        raise FileNotFoundError(
-            f"victim checkpoint {args.victim!r} does not exist; pass a model .zip or zoo:NAME"
-        )
+    path = _checkpoint(args.victim)
     env_id = env_for_checkpoint(path, args.env, args.trust_checkpoint)
     with tqdm(total=args.episodes, desc="episodes", unit="ep", disable=None) as bar:
         records = evaluate_checkpoint(
@@ -257,16 +262,12 @@ def cmd_report(args: argparse.Namespace) -> int:
 
 def cmd_detect(args: argparse.Namespace) -> int:
     """Fit observation-anomaly detectors on clean rollouts, attack, and measure how often they catch it."""
-    from robustdrive import registry, zoo
+    from robustdrive import registry
     from robustdrive.io import atomic_write_text
     from robustdrive.victims import env_for_checkpoint
 
     detect = registry.load(registry.DEFENSES, "detect")  # the module defenses.detect
-    path = str(zoo.resolve(args.victim)) if args.victim.startswith(zoo.PREFIX) else args.victim
-    if not Path(path).is_file():
-        raise FileNotFoundError(
-            f"victim checkpoint {args.victim!r} does not exist; pass a model .zip or zoo:NAME"
-        )
+    path = _checkpoint(args.victim)
     if args.adversary and not Path(args.adversary).is_file():
         raise FileNotFoundError(f"adversary checkpoint {args.adversary!r} does not exist")
     known = registry.names(registry.DETECTORS)
