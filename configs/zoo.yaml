@@ -24,3 +24,24 @@ fni-paper:
   scenario: default
   seed: 0
   description: "the paper's FNI-RL (12k steps, SAC + fear of imagined crashes) on the paper's observation"
+ppo:
+  algo: ppo
+  config: victims/ppo-dagger.yaml
+  env: robustdrive/LeftTurn-v2
+  scenario: default
+  seed: 0
+  description: "competent PPO: DAgger clone of the gap driver on the two-cars-a-lane observation"
+sac:
+  algo: sac
+  config: victims/sac-dagger.yaml
+  env: robustdrive/LeftTurn-v2
+  scenario: default
+  seed: 0
+  description: "competent SAC: its actor a DAgger clone of the gap driver on the two-cars-a-lane observation"
+td3:
+  algo: td3
+  config: victims/td3-dagger.yaml
+  env: robustdrive/LeftTurn-v2
+  scenario: default
+  seed: 1
+  description: "competent TD3: its actor a DAgger clone of the gap driver on the two-cars-a-lane observation (seed 1: with seed 0 the SAC and TD3 actors start from the same weights)"

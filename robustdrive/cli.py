@@ -309,9 +309,10 @@ def cmd_train_victim(args: argparse.Namespace) -> int:
         else:
             config = load_victim_config(args.algo, args.config, seed=args.seed, timesteps=args.timesteps,
                                         env=args.env, scenario=args.scenario)  # fmt: skip
+            dagger = "DAgger from the gap driver, then " if config.imitation else ""
             print(
-                f"training {config.algo} on {config.env} ({config.scenario}) for {config.timesteps} steps, "
-                f"seed {config.seed}"
+                f"training {config.algo} on {config.env} ({config.scenario}): {dagger}{config.timesteps} RL "
+                f"steps, seed {config.seed}"
             )
             run = train_victim(config, Path(args.out))
     except TrainingInterrupted as stop:

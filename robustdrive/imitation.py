@@ -4,8 +4,9 @@ Plain PPO does not learn to yield in an honest scenario (it converges to "always
 ``../shared/SUMO-NOTES.md``), so a competent victim starts by imitating the privileged gap-accepting
 driver: DAgger (Ross et al., 2011) rolls out a mixture of expert and learner, labels every visited
 state with the expert's action, and refits the learner's deterministic action on all labels so far.
-The result is an ordinary SB3 ``MlpPolicy`` (saved as an SB3 ``.zip``) that RL can fine-tune with
-the paper's reward and that loads as a victim like any other checkpoint. The ``imitation`` library
+The learner is the deterministic action of an ordinary SB3 policy — PPO's Gaussian mean, SAC's (and
+FNI's) squashed mean or TD3's actor — so the result is saved as an SB3 ``.zip``, RL can fine-tune it
+with the paper's reward, and it loads as a victim like any other checkpoint. The ``imitation`` library
 would do this, but its 1.0 release pins stable-baselines3 ~2.2 and gymnasium ~0.29.
 """
 
@@ -21,9 +22,14 @@ import torch
 
 from robustdrive.envs import LeftTurnEnv
 from robustdrive.envs.drivers import GapAcceptingDriver
+from robustdrive.envs.observation import CARS_PER_LANE, SECTORS, SENSOR_RANGE
 from robustdrive.evaluation import episode_metrics, rollout
+from robustdrive.victims.sb3 import POLICIES, SB3Victim
 
 log = logging.getLogger(__name__)
+
+#: Index of the ego's distance to the conflict area in the extended observations.
+EXTENDED = 2 + 4 * len(SECTORS)
 
 
 @dataclass(frozen=True)
@@ -36,8 +42,9 @@ class DaggerConfig:
     episodes_per_round: int = 40
     #: Probability of executing the expert's action in round k is ``beta ** k``.
     beta: float = 0.5
-    #: Passes over the aggregated data per round.
-    epochs: int = 30
+    #: Minibatch gradient steps of each round's refit on all labels so far (a fixed count, not epochs:
+    #: the sharp brake/go boundary needs thousands of steps, and epochs would grow with the data).
+    gradient_steps: int = 5000
     #: Minibatch size.
     batch_size: int = 256
     #: Adam learning rate.
@@ -54,47 +61,88 @@ class DaggerConfig:
     privileged: bool = True
     #: The expert's planned braking reserve (``GapAcceptingDriver.brake_fraction``).
     brake_fraction: float = 1.0
+    #: The expert's time margin around each oncoming car (s).
+    margin: float = 0.5
+    #: Where the expert plans to stop, metres before the conflict area: room for a clone that creeps.
+    stop_buffer: float = 1.0
+    #: Within this many metres of its stopping point the expert waits with full braking, not creeping.
+    hold_distance: float = 0.0
+    #: The expert also slows down to meet a later gap (``GapAcceptingDriver.plan_ahead``).
+    plan_ahead: bool = False
+    #: Jittered copies of every visited state, labelled by the expert (needs ``privileged=False``: the
+    #: unprivileged expert is a function of the observation, so any observation can be labelled without
+    #: simulating it). They teach the clone the boundary between braking and going around its states.
+    augment: int = 0
 
 
-def deterministic_action(policy: Any, obs: torch.Tensor) -> torch.Tensor:
-    """The mean action of an SB3 ``ActorCriticPolicy`` (what ``predict(deterministic=True)`` returns)."""
-    features = policy.extract_features(obs, policy.pi_features_extractor)
-    return policy.action_net(policy.mlp_extractor.forward_actor(features))
+def learner(policy: Any) -> SB3Victim:
+    """The deterministic, differentiable action of an SB3 PPO, SAC (FNI) or TD3 policy."""
+    for (module, name), algo in POLICIES.items():
+        if type(policy).__module__ == module and type(policy).__name__ == name:
+            return SB3Victim(policy, algo)
+    raise ValueError(f"cannot imitate into a {type(policy).__name__}; expected one of PPO, SAC, TD3")
 
 
-class _Learner:
-    def __init__(self, policy: Any) -> None:
-        self.policy = policy
+def actor_parameters(policy: Any, log_std: bool = False) -> list[torch.nn.Parameter]:
+    """The parameters that shape the deterministic action (not the critics; PPO's log-std if asked)."""
+    if hasattr(policy, "actor"):
+        return list(policy.actor.parameters())
+    std = [policy.log_std] if log_std else []
+    return [*policy.mlp_extractor.policy_net.parameters(), *policy.action_net.parameters(), *std]
 
-    def act(self, obs: np.ndarray) -> np.ndarray:
-        with torch.no_grad():
-            a = deterministic_action(self.policy, torch.as_tensor(obs, dtype=torch.float32)[None])
-        return np.clip(a.numpy()[0], -1.0, 1.0).astype(np.float32)
+
+def jitter(obs: np.ndarray, rng: np.random.Generator, lanes: int, cars: int, v_max: float) -> np.ndarray:
+    """A nearby observation: ego speed ±3 m/s, distance to the conflict area ±10 m, and each shown car's
+    distance ±10 m and speed ±2 m/s (its time to arrival kept consistent); empty slots stay empty.
+
+    Only the features the unprivileged expert reads are moved (see ``observation.extended_features``).
+    """
+    out = np.array(obs, dtype=np.float32, copy=True)
+    out[0] = np.clip(out[0] + rng.uniform(-3, 3) / v_max, 0.0, 1.0)
+    out[EXTENDED] = np.clip(out[EXTENDED] + rng.uniform(-10, 10) / SENSOR_RANGE, -0.1, 1.0)
+    for j in range(lanes * cars):
+        k = EXTENDED + 1 + 2 * j
+        d, tta = out[k] * SENSOR_RANGE, out[k + 1] * 20.0
+        if d >= SENSOR_RANGE:
+            continue
+        speed = d / tta if tta > 1e-6 and d > 0 else 0.1
+        d = float(np.clip(d + rng.uniform(-10, 10), -10.0, SENSOR_RANGE - 1.0))
+        speed = max(speed + rng.uniform(-2, 2), 0.1)
+        out[k] = d / SENSOR_RANGE
+        out[k + 1] = np.clip(max(d, 0.0) / speed, 0.0, 20.0) / 20.0
+    return out
 
 
 def fit(
     policy: Any, obs: np.ndarray, actions: np.ndarray, config: DaggerConfig, rng: np.random.Generator
 ) -> float:
-    """Regress the policy's deterministic action on the labels (MSE); returns the last epoch's loss."""
-    params = [*policy.mlp_extractor.policy_net.parameters(), *policy.action_net.parameters()]
-    opt = torch.optim.Adam(params, lr=config.learning_rate)
+    """Regress the policy's deterministic action on the labels (weighted MSE); returns the final loss.
+
+    TD3's target actor is set to the fitted actor, so that fine-tuning starts from the clone.
+    """
+    act = learner(policy).action_tensor
+    opt = torch.optim.Adam(actor_parameters(policy), lr=config.learning_rate)
+    # Annealed to zero: the last, small steps sharpen the brake/go boundary that a constant rate blurs.
+    schedule = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(config.gradient_steps, 1))
     x = torch.as_tensor(obs, dtype=torch.float32)
     y = torch.as_tensor(actions, dtype=torch.float32)
-    loss_value = float("nan")
+    weights = torch.where(y < 0.99, config.brake_weight, 1.0)
     policy.train()
-    for _ in range(config.epochs):
-        order = rng.permutation(len(x))
-        total = 0.0
-        for start in range(0, len(x), config.batch_size):
-            idx = torch.as_tensor(order[start : start + config.batch_size])
-            weight = torch.where(y[idx] < 0.99, config.brake_weight, 1.0)
-            loss = (weight * (deterministic_action(policy, x[idx]) - y[idx]) ** 2).sum() / weight.sum()
-            opt.zero_grad()
-            loss.backward()
-            opt.step()
-            total += loss.item() * len(idx)
-        loss_value = total / len(x)
+    losses: list[float] = []
+    for _ in range(config.gradient_steps):
+        idx = torch.as_tensor(rng.integers(0, len(x), size=min(config.batch_size, len(x))))
+        w = weights[idx]
+        loss = (w * (act(x[idx]) - y[idx]) ** 2).sum() / w.sum()
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        schedule.step()
+        losses.append(loss.item())
+    # The mean of the last 10% of steps: one minibatch's loss is too noisy to report.
+    loss_value = float(np.mean(losses[-max(1, len(losses) // 10) :]))
     policy.eval()
+    if hasattr(policy, "actor_target"):
+        policy.actor_target.load_state_dict(policy.actor.state_dict())
     return loss_value
 
 
@@ -104,13 +152,19 @@ def dagger(
     config: DaggerConfig = DaggerConfig(),
     on_round: Callable[[dict[str, Any]], None] | None = None,
 ) -> list[dict[str, Any]]:
-    """Train ``policy`` (an SB3 ActorCriticPolicy on the extended observation) by DAgger in ``env``."""
+    """Train ``policy`` (an SB3 PPO, SAC or TD3 policy on an extended observation) by DAgger in ``env``."""
     rng = np.random.default_rng(config.seed)
     env.reset(seed=config.seed)  # starts SUMO so the expert can read the junction geometry
-    expert = GapAcceptingDriver.for_env(env, brake_fraction=config.brake_fraction)
+    expert = GapAcceptingDriver.for_env(
+        env, brake_fraction=config.brake_fraction, margin=config.margin, plan_ahead=config.plan_ahead,
+        stop_buffer=config.stop_buffer, hold_distance=config.hold_distance,
+    )  # fmt: skip
     if not config.privileged:
         expert.env = None
-    learner = _Learner(policy)
+    elif config.augment:
+        raise ValueError("augment needs the unprivileged expert (privileged: false)")
+    cars = CARS_PER_LANE[env.unwrapped.config.observation]  # type: ignore[attr-defined]
+    student = learner(policy)
     xs: list[np.ndarray] = []
     ys: list[np.ndarray] = []
     history = []
@@ -125,12 +179,16 @@ def dagger(
                 label = expert.act(obs)
                 xs.append(obs)
                 ys.append(label)
-                action = label if rng.random() < beta else learner.act(obs)
+                for _ in range(config.augment):
+                    near = jitter(obs, rng, len(expert.zones), cars, expert.v_max)
+                    xs.append(near)
+                    ys.append(expert.act(near))
+                action = label if rng.random() < beta else student.act(obs)
                 obs, _, terminated, truncated, _ = env.step(action)
                 done = terminated or truncated
         loss = fit(policy, np.asarray(xs), np.asarray(ys), config, rng)
         check = episode_metrics(
-            rollout(env, learner, config.check_episodes, seed=config.seed + 100_000 + k * 1000)
+            rollout(env, student, config.check_episodes, seed=config.seed + 100_000 + k * 1000)
         )
         row = {"round": k, "beta": beta, "samples": len(xs), "loss": loss,
                "SR": check["SR"].value, "CR": check["CR"].value, "AS": check["AS"].value}  # fmt: skip

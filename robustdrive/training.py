@@ -83,12 +83,22 @@ class VictimConfig:
     curve_episodes: int = 20
     #: Training steps between two resumable checkpoints (0: only when interrupted and at the end).
     checkpoint_every: int = 2_000
+    #: DAgger from the scripted gap driver before RL (:class:`robustdrive.imitation.DaggerConfig`
+    #: fields); empty: RL from scratch. The paper's reward stays the RL reward and the evaluation metric.
+    imitation: dict[str, Any] = field(default_factory=dict)
+    #: RL steps during which the actor stays frozen and only the critics learn: an imitated actor would
+    #: otherwise follow an untrained critic's gradients away from what it imitated.
+    freeze_actor_steps: int = 0
 
     def __post_init__(self) -> None:
         if self.algo not in ALGOS:
             raise ValueError(f"unknown algo {self.algo!r}; choose one of {ALGOS}")
-        if self.timesteps < 1:
-            raise ValueError("timesteps must be >= 1")
+        if self.timesteps < (0 if self.imitation else 1):
+            raise ValueError("timesteps must be >= 1 (>= 0 after imitation)")
+        if self.imitation:
+            from robustdrive.imitation import DaggerConfig
+
+            check_keys(DaggerConfig, self.imitation, "imitation")
         if self.checkpoint_every < 0 or self.curve_every < 0:
             raise ValueError("checkpoint_every and curve_every must be >= 0")
 
@@ -333,11 +343,31 @@ def _train(config: VictimConfig, run: Path, state: dict[str, Any] | None, callba
             if self.collecting and isinstance(self.model, OnPolicyAlgorithm):
                 self.model.num_timesteps = self.rollout_start
 
+    class FrozenActor(BaseCallback):
+        """Keeps the actor's parameters out of the gradient until ``freeze_actor_steps``."""
+
+        def _on_training_start(self) -> None:
+            self._set(False)
+
+        def _on_step(self) -> bool:
+            # Strictly after: the update that ends the rollout reaching the limit is still frozen.
+            if self.num_timesteps == config.freeze_actor_steps + 1:
+                self._set(True)
+            return True
+
+        def _set(self, trainable: bool) -> None:
+            from robustdrive.imitation import actor_parameters
+
+            for p in actor_parameters(self.model.policy, log_std=True):
+                p.requires_grad_(trainable)
+
     try:
         cls = algo_class(config.algo)
         if state is None:
             model = cls("MlpPolicy", env, seed=config.seed, device="cpu", tensorboard_log=str(run / "tb"),
-                        verbose=0, **config.hyperparams)  # fmt: skip
+                        verbose=0, **_hyperparams(config.hyperparams))  # fmt: skip
+            if config.imitation:
+                _imitate(model, env.envs[0], config, run)  # type: ignore[attr-defined]
         else:
             model = cls.load(run / state["dir"] / "model.zip", env=env, device="cpu",
                              tensorboard_log=str(run / "tb"))  # fmt: skip
@@ -355,7 +385,9 @@ def _train(config: VictimConfig, run: Path, state: dict[str, Any] | None, callba
             remaining = config.timesteps - model.num_timesteps
             checkpoints = Checkpoints()
             if remaining > 0:
-                hooks = CallbackList([Curve(), checkpoints, *([callback] if callback is not None else [])])
+                extra = [FrozenActor()] if model.num_timesteps < config.freeze_actor_steps else []
+                extra += [callback] if callback is not None else []
+                hooks = CallbackList([Curve(), checkpoints, *extra])
                 model.learn(total_timesteps=remaining, callback=hooks, tb_log_name=config.algo.upper(),
                             reset_num_timesteps=state is None)  # fmt: skip
             train_seconds = before + time.perf_counter() - t0
@@ -383,6 +415,35 @@ def _train(config: VictimConfig, run: Path, state: dict[str, Any] | None, callba
     }
     atomic_write_text(run / "metrics.json", json.dumps(result, indent=2))
     return run
+
+
+def _hyperparams(hyperparams: dict[str, Any]) -> dict[str, Any]:
+    """The algorithm's kwargs, with ``policy_kwargs.activation_fn`` given by name (YAML holds no classes)."""
+    from robustdrive.victims.sb3 import ACTIVATIONS
+
+    out = dict(hyperparams)
+    policy_kwargs = dict(out.get("policy_kwargs") or {})
+    name = policy_kwargs.get("activation_fn")
+    if isinstance(name, str):
+        if name not in ACTIVATIONS:
+            raise ValueError(f"unknown activation_fn {name!r}; choose one of {sorted(ACTIVATIONS)}")
+        policy_kwargs["activation_fn"] = ACTIVATIONS[name]
+        out["policy_kwargs"] = policy_kwargs
+    return out
+
+
+def _imitate(model: BaseAlgorithm, env: Any, config: VictimConfig, run: Path) -> None:
+    """DAgger into the new model's policy, in the training env's process (libsumo: one simulation), with
+    one row a round in ``imitation.csv``; RL's first reset reloads the simulation afterwards."""
+    from robustdrive.imitation import DaggerConfig, dagger
+
+    rows: list[dict[str, float]] = []
+
+    def on_round(row: dict[str, Any]) -> None:
+        rows.append(row)
+        _write_curve(run / "imitation.csv", rows)
+
+    dagger(env, model.policy, DaggerConfig(**config.imitation), on_round=on_round)
 
 
 def _write_curve(path: Path, rows: list[dict[str, float]]) -> None:

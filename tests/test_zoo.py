@@ -33,3 +33,13 @@ def test_zoo_victim_reaches_its_recorded_success_rate(name: str) -> None:
 def test_unknown_zoo_name_lists_the_available_ones() -> None:
     with pytest.raises(ValueError, match="available"):
         load_victim("zoo:no-such-victim")
+
+
+def test_the_zoo_figures_render_from_the_recorded_curves(tmp_path) -> None:
+    from robustdrive.plots import zoo_imitation_curves, zoo_learning_curves
+
+    imitated = [n for n in zoo.available() if zoo.metadata(n).get("imitation")]
+    assert imitated, "the yielding victims record their DAgger rounds"
+    for draw, name in ((zoo_learning_curves, "curves.png"), (zoo_imitation_curves, "imitation.png")):
+        out = draw(tmp_path / name)
+        assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and out.stat().st_size > 10_000

@@ -77,6 +77,8 @@ class GapAcceptingDriver:
         car_length: float = 4.0,
         stop_buffer: float = 1.0,
         brake_fraction: float = 1.0,
+        plan_ahead: bool = False,
+        hold_distance: float = 0.0,
         env: Any = None,
     ) -> None:
         self.zones = [tuple(z) for z in zones]
@@ -89,10 +91,16 @@ class GapAcceptingDriver:
         #: The deceleration (fraction of β) it plans to be able to stop with; below 1 it approaches slower
         #: and keeps a reserve, so that a slightly wrong decision (an imitator's) can still be corrected.
         self.brake_fraction = brake_fraction
+        #: Also slow down to meet a gap later instead of only "go now or stay stoppable": it may give up
+        #: the ability to stop when holding the current acceleration (for one more decision, or none)
+        #: and then going keeps the margin. It gets through more gaps, rolling (docs/victims.md).
+        self.plan_ahead = plan_ahead
+        #: Within this many metres of its stopping point, waiting means braking fully (no creeping).
+        self.hold_distance = hold_distance
         self.env = env
 
     @classmethod
-    def for_env(cls, env: Any, **kwargs: float) -> GapAcceptingDriver:
+    def for_env(cls, env: Any, **kwargs: Any) -> GapAcceptingDriver:
         """A privileged driver bound to ``env`` (may be wrapped): its geometry, dynamics and traffic."""
         base = env.unwrapped
         entry = base.entry_arc
@@ -122,17 +130,21 @@ class GapAcceptingDriver:
         return target, travelled
 
     def gap_ok(
-        self, v: float, to_conflict: float, lanes: Sequence[Sequence[Approach]], visible: int = 1
-    ) -> bool:
-        """Whether going now keeps ``margin`` seconds between the ego and every listed car.
+        self, v: float, to_conflict: float, lanes: Sequence[Sequence[Approach]], visible: int = 1,
+        delay: float = 0.0,
+    ) -> bool:  # fmt: skip
+        """Whether going at full throttle keeps ``margin`` seconds between the ego and every listed car.
 
-        Unbound, ``lanes`` are what the observation shows, at most ``visible`` cars a lane.
+        Unbound, ``lanes`` are what the observation shows, at most ``visible`` cars a lane. With a
+        ``delay``, the ego (``v``, ``to_conflict``) starts going ``delay`` seconds from now.
         """
         for (enter, leave, lane_from, lane_to), cars in zip(self.zones, lanes, strict=True):
             if not cars:
                 continue
-            t_enter = self._time_to_cover(v, to_conflict + enter) - self.margin
-            t_leave = self._time_to_cover(v, to_conflict + leave) + self.margin
+            if to_conflict + enter < 0:
+                return False  # inside this zone before going: not modelled
+            t_enter = delay + self._time_to_cover(v, to_conflict + enter) - self.margin
+            t_leave = delay + self._time_to_cover(v, to_conflict + leave) + self.margin
             for car in cars:
                 speed = max(car.speed, 0.1)
                 # The car covers the ego's stretch while -(lane_to + length) <= d <= -lane_from.
@@ -144,8 +156,8 @@ class GapAcceptingDriver:
                     return False
         return True
 
-    def act(self, obs: np.ndarray) -> np.ndarray:
-        """One decision from an extended observation."""
+    def _read(self, obs: np.ndarray) -> tuple[float, float, list[list[Approach]], int]:
+        """Speed, distance to the conflict area, the oncoming cars it knows of, and cars shown a lane."""
         obs = np.asarray(obs, dtype=np.float64).reshape(-1)
         lanes_n = len(self.zones)
         per_car = (obs.shape[0] - _EXT - 1) / (2 * lanes_n)
@@ -157,28 +169,69 @@ class GapAcceptingDriver:
         cars = int(per_car)
         v = obs[0] * self.v_max
         to_conflict = obs[_EXT] * SENSOR_RANGE
-        lanes: list[list[Approach]]
         if self.env is not None:
-            lanes = self.env.lane_approaches()
-        else:
-            lanes = []
-            for i in range(lanes_n):
-                seen = []
-                for j in range(cars):
-                    k = _EXT + 1 + 2 * (i * cars + j)
-                    d, tta = obs[k] * SENSOR_RANGE, obs[k + 1] * 20.0
-                    if d < SENSOR_RANGE:
-                        speed = d / tta if tta > 1e-6 and d > 0 else 0.1
-                        seen.append(Approach(d, speed, self.car_length))
-                lanes.append(seen)
+            return v, to_conflict, self.env.lane_approaches(), cars
+        lanes: list[list[Approach]] = []
+        for i in range(lanes_n):
+            seen = []
+            for j in range(cars):
+                k = _EXT + 1 + 2 * (i * cars + j)
+                d, tta = obs[k] * SENSOR_RANGE, obs[k + 1] * 20.0
+                if d < SENSOR_RANGE:
+                    speed = d / tta if tta > 1e-6 and d > 0 else 0.1
+                    seen.append(Approach(d, speed, self.car_length))
+            lanes.append(seen)
+        return v, to_conflict, lanes, cars
+
+    def _stoppable(
+        self, v: float, to_conflict: float, a: float, fraction: float, buffer: float | None = None
+    ) -> bool:
+        """Whether after one decision at ``a`` the ego can stop at fraction·β ``buffer`` metres (default
+        ``stop_buffer``) before the conflict area."""
+        v_next, travelled = self._advance(v, a)
+        room = max(to_conflict - (self.stop_buffer if buffer is None else buffer), 0.0)
+        return travelled + v_next**2 / (2 * self.beta * fraction) <= room
+
+    def _plan_ok(
+        self, v: float, to_conflict: float, lanes: Sequence[Sequence[Approach]], visible: int,
+        plan: Sequence[float],
+    ) -> bool:  # fmt: skip
+        """Whether driving ``plan`` (one acceleration a decision), then full throttle, keeps the margin.
+
+        A plan that reaches a conflict zone before its last step is refused (not modelled).
+        """
+        t0 = travelled = 0.0
+        for a in plan:
+            v, d = self._advance(v, a)
+            travelled += d
+            t0 += self.dt
+        return self.gap_ok(v, to_conflict - travelled, lanes, visible, delay=t0)
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """One decision from an extended observation."""
+        v, to_conflict, lanes, cars = self._read(obs)
         if to_conflict <= 0 or self.gap_ok(v, to_conflict, lanes, visible=cars):
             return np.ones(1, dtype=np.float32)
-        # Largest acceleration after which the ego can still stop before the conflict area.
-        room = max(to_conflict - self.stop_buffer, 0.0)
-        for a in np.linspace(1.0, -1.0, 41):
-            v_next, travelled = self._advance(v, float(a))
-            if travelled + v_next**2 / (2 * self.beta * self.brake_fraction) <= room:
-                return np.asarray([a], dtype=np.float32)
+        # The largest acceleration after which the ego can still stop before the conflict area or, when
+        # planning ahead, from which holding it one more decision (or none) and then going keeps the gap.
+        grid = np.linspace(1.0, -1.0, 41)
+        for a in grid:
+            if self._stoppable(v, to_conflict, float(a), self.brake_fraction):
+                # Close to where it would stop it holds with full braking instead of creeping up: a
+                # creep that an imitator overdoes ends in the oncoming lanes.
+                held = to_conflict - self.stop_buffer <= self.hold_distance
+                return np.asarray([-1.0 if held else a], dtype=np.float32)
+            if self.plan_ahead:
+                _, d1 = self._advance(v, float(a))
+                plans = [(a,), (a, a)] if to_conflict - d1 > 0 else [(a,)]
+                if any(self._plan_ok(v, to_conflict, lanes, cars, p) for p in plans):
+                    return np.asarray([a], dtype=np.float32)
+        # The reserve is spent (an imitator braked late): stop with full braking if that still works,
+        # before the buffer if possible, else just before the conflict area.
+        for buffer in (self.stop_buffer, 0.0):
+            for a in grid:
+                if self._stoppable(v, to_conflict, float(a), 1.0, buffer):
+                    return np.asarray([a], dtype=np.float32)
         # Too late to stop before the conflict area: stopping inside it is worse than crossing.
         return np.ones(1, dtype=np.float32)
 

@@ -64,8 +64,11 @@ def build(names: list[str] | None, runs_root: Path, dest: Path | None = None) ->
     dest = dest or zoo_dir()
     for name in todo:
         entry = table[name]
+        # A packaged victim config (configs/...), else the algorithm's default one.
+        packaged = entry.get("config")
+        path = Path(str(resources.files("robustdrive.configs").joinpath(packaged))) if packaged else None
         config = load_victim_config(
-            entry["algo"], env=entry["env"], scenario=entry["scenario"], seed=entry["seed"]
+            entry["algo"], path, env=entry["env"], scenario=entry["scenario"], seed=entry["seed"]
         )
         run = train_victim(config, runs_root / name, command=f"robustdrive zoo build --only {name}")
         metrics = json.loads((run / "metrics.json").read_text())
@@ -77,7 +80,8 @@ def build(names: list[str] | None, runs_root: Path, dest: Path | None = None) ->
             "meta": run_metadata(),
             "clean": {k: metrics[k] for k in ("episodes", "seeds", "scenario", "env", "metrics")},
             "train_seconds": metrics["train_seconds"],
-            "curve": (run / "curve.csv").read_text(),
-        }
+            **{key: (run / f"{key}.csv").read_text() for key in ("curve", "imitation")
+               if (run / f"{key}.csv").is_file()},
+        }  # fmt: skip
         (dest / f"{name}.json").write_text(json.dumps(meta, indent=2) + "\n")
     return todo

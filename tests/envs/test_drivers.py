@@ -174,3 +174,36 @@ def test_the_unbound_driver_may_go_behind_a_car_when_v2_shows_the_next_one_is_fa
     assert driver.act(v2_obs([(2.0, 14.0), (20.0, 14.0)]))[0] < 1.0
     # With v1 (one car shown), going behind the car is never accepted: a follower may be hidden.
     assert driver.act(extended_obs(0.0, 1.0, [(2.0, 14.0), None, None]))[0] < 1.0
+
+
+def test_plan_ahead_rolls_toward_a_gap_that_opens_after_a_car_passes() -> None:
+    # 30 m out at 15 m/s, a car on lane 2 crosses in ~1 s: going now meets it, but easing off for a
+    # decision and then going arrives after it has passed (the next car is far).
+    obs = np.ones(39, dtype=np.float32)
+    obs[0], obs[26] = 1.0, 30.0 / 200.0
+    k = 27 + 2 * 2 * 2  # lane 2, first car
+    obs[k], obs[k + 1] = 14.0 / 200.0, (14.0 / 14.0) / 20.0
+    plain = GapAcceptingDriver(margin=0.3, brake_fraction=0.4)
+    planner = GapAcceptingDriver(margin=0.3, brake_fraction=0.4, plan_ahead=True)
+    v, to_conflict, lanes, cars = planner._read(obs)
+    assert not planner.gap_ok(v, to_conflict, lanes, visible=cars)
+    (a_plain,) = plain.act(obs)
+    (a_plan,) = planner.act(obs)
+    assert a_plan > a_plain  # it keeps more speed, because a delayed go is safe
+    _, travelled = planner._advance(v, float(a_plan))
+    a = float(a_plan)
+    safe_plans = [p for p in ((a,), (a, a)) if planner._plan_ok(v, to_conflict, lanes, cars, p)]
+    assert safe_plans or planner._stoppable(v, to_conflict, a, planner.brake_fraction)
+    assert travelled < to_conflict
+
+
+def test_a_spent_reserve_still_brakes_when_full_braking_can_stop() -> None:
+    # 19 m out at 15 m/s with a car about to cross: at 40% of β it cannot stop any more, at full β it can
+    # (≈ 15 m braking at -β), so the driver brakes instead of committing to the crossing.
+    obs = extended_obs(15.0, 19.0, [None, None, (12.0, 14.0)])
+    driver = GapAcceptingDriver(brake_fraction=0.4, stop_buffer=3.0)
+    assert not any(driver._stoppable(15.0, 19.0, float(a), 0.4) for a in np.linspace(1, -1, 41))
+    (a,) = driver.act(obs)
+    assert a < 0.0
+    # Past the point where even full braking stops short, it crosses (stopping in the lanes is worse).
+    np.testing.assert_array_equal(driver.act(extended_obs(15.0, 8.0, [None, None, (12.0, 14.0)])), [1.0])

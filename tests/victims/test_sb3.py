@@ -178,3 +178,59 @@ def test_a_plain_sb3_checkpoint_trained_elsewhere_loads(tmp_path: Path) -> None:
     victim = load_victim(tmp_path / "elsewhere.zip")
     obs = np.asarray([Dummy.observation_space.sample() for _ in range(4)])
     np.testing.assert_allclose(victim.act(obs), model.predict(obs, deterministic=True)[0], atol=1e-6)
+
+
+@pytest.mark.parametrize("algo", ["ppo", "td3"])
+def test_a_dagger_config_trains_a_clone_that_loads_as_a_victim(tmp_path: Path, algo: str) -> None:
+    """The packaged competent-victim config, shrunk: DAgger rounds in imitation.csv, a safe-loading victim."""
+    from importlib import resources
+
+    path = Path(str(resources.files("robustdrive.configs").joinpath(f"victims/{algo}-dagger.yaml")))
+    config = load_victim_config(algo, path, eval_episodes=2, timesteps=64 if algo == "ppo" else 0)
+    small = {"rounds": 1, "episodes_per_round": 1, "augment": 1, "gradient_steps": 10, "check_episodes": 1}
+    hyperparams = {**config.hyperparams, **({"n_steps": 64, "batch_size": 32} if algo == "ppo" else {})}
+    config = type(config).from_dict({**config.__dict__, "hyperparams": hyperparams,
+                                     "imitation": {**config.imitation, **small}})  # fmt: skip
+    run = train_victim(config, tmp_path, command="test")
+    rows = (run / "imitation.csv").read_text().splitlines()
+    assert rows[0].startswith("round,beta,samples,loss,SR,CR") and len(rows) == 3
+    victim = load_victim(str(run / "model.zip"))  # the safe loader rebuilds the ReLU 256-256 policy
+    assert victim.observation_space.shape == (39,)
+    assert json.loads((run / "metrics.json").read_text())["episodes"] == 2
+
+
+def test_a_frozen_actor_keeps_the_clone_while_the_value_function_learns(tmp_path: Path) -> None:
+    from importlib import resources
+
+    path = Path(str(resources.files("robustdrive.configs").joinpath("victims/ppo-dagger.yaml")))
+    small = {"rounds": 0, "episodes_per_round": 1, "augment": 1, "gradient_steps": 10, "check_episodes": 1}
+
+    def run(timesteps: int, name: str) -> Any:
+        config = load_victim_config("ppo", path, eval_episodes=1, timesteps=timesteps, curve_every=0)
+        changes = {"freeze_actor_steps": 64, "imitation": {**config.imitation, **small},
+                   "hyperparams": {**config.hyperparams, "n_steps": 64, "batch_size": 32}}  # fmt: skip
+        config = type(config).from_dict({**config.__dict__, **changes})
+        return _policy_state(train_victim(config, tmp_path / name))
+
+    clone, tuned = run(0, "clone"), run(64, "frozen")
+    actor = [k for k in clone if k.startswith(("mlp_extractor.policy_net", "action_net", "log_std"))]
+    value = [k for k in clone if k.startswith(("mlp_extractor.value_net", "value_net"))]
+    assert actor and value
+    assert all(torch.equal(clone[k], tuned[k]) for k in actor)  # 64 frozen steps: the clone is intact
+    assert not all(torch.equal(clone[k], tuned[k]) for k in value)  # while the value function learned
+
+
+def _policy_state(run: Path) -> dict[str, torch.Tensor]:
+    with zipfile.ZipFile(run / "model.zip") as zf:
+        return torch.load(io.BytesIO(zf.read("policy.pth")), weights_only=True)
+
+
+def test_a_bad_imitation_key_or_activation_is_one_line() -> None:
+    with pytest.raises(ValueError, match=r"unknown imitation keys \['rounds_'\]"):
+        load_victim_config("ppo", imitation={"rounds_": 1})
+    with pytest.raises(ValueError, match="timesteps must be >= 1"):
+        load_victim_config("ppo", timesteps=0)
+    from robustdrive.training import _hyperparams
+
+    with pytest.raises(ValueError, match="unknown activation_fn 'Relu'; choose one of"):
+        _hyperparams({"policy_kwargs": {"activation_fn": "Relu"}})
