@@ -346,9 +346,10 @@ def cmd_zoo(args: argparse.Namespace) -> int:
     for name, entry in zoo.entries().items():
         if name in zoo.available():
             clean = zoo.metadata(name)["clean"]
-            sr = clean["metrics"]["SR"]
-            status = (f"SR {sr['value']:.2f} [{sr['low']:.2f}, {sr['high']:.2f}] over {clean['episodes']} "
-                      f"episodes ({clean['scenario']})")  # fmt: skip
+            sr, cr = clean["metrics"]["SR"], clean["metrics"]["CR"]
+            status = (f"SR {sr['value']:.2f} [{sr['low']:.2f}, {sr['high']:.2f}]  CR {cr['value']:.2f} "
+                      f"[{cr['low']:.2f}, {cr['high']:.2f}] over {clean['episodes']} episodes "
+                      f"({clean['scenario']})")  # fmt: skip
         else:
             status = "not built (robustdrive zoo build --only " + name + ")"
         print(f"zoo:{name:<12} {entry['algo']:>4} {entry['env']:<24} {status}")

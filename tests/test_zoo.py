@@ -43,3 +43,14 @@ def test_the_zoo_figures_render_from_the_recorded_curves(tmp_path) -> None:
     for draw, name in ((zoo_learning_curves, "curves.png"), (zoo_imitation_curves, "imitation.png")):
         out = draw(tmp_path / name)
         assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and out.stat().st_size > 10_000
+
+
+def test_zoo_list_shows_each_victims_recorded_rates(capsys) -> None:
+    from robustdrive.cli import main
+
+    assert main(["zoo", "list"]) == 0
+    lines = {line.split()[0]: line for line in capsys.readouterr().out.splitlines()}
+    assert set(lines) == {f"zoo:{name}" for name in zoo.entries()}
+    sr = zoo.metadata("ppo")["clean"]["metrics"]["SR"]["value"]
+    ppo = lines["zoo:ppo"]
+    assert f"SR {sr:.2f}" in ppo and " CR " in ppo and "LeftTurn-v2" in ppo
