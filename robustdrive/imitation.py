@@ -22,14 +22,17 @@ import torch
 
 from robustdrive.envs import LeftTurnEnv
 from robustdrive.envs.drivers import GapAcceptingDriver
-from robustdrive.envs.observation import CARS_PER_LANE, SECTORS, SENSOR_RANGE
+from robustdrive.envs.observation import (
+    CARS_PER_LANE,
+    EXTENDED,
+    SENSOR_RANGE,
+    approach_features,
+    read_approach,
+)
 from robustdrive.evaluation import episode_metrics, rollout
 from robustdrive.victims.sb3 import POLICIES, SB3Victim
 
 log = logging.getLogger(__name__)
-
-#: Index of the ego's distance to the conflict area in the extended observations.
-EXTENDED = 2 + 4 * len(SECTORS)
 
 
 @dataclass(frozen=True)
@@ -102,14 +105,11 @@ def jitter(obs: np.ndarray, rng: np.random.Generator, lanes: int, cars: int, v_m
     out[EXTENDED] = np.clip(out[EXTENDED] + rng.uniform(-10, 10) / SENSOR_RANGE, -0.1, 1.0)
     for j in range(lanes * cars):
         k = EXTENDED + 1 + 2 * j
-        d, tta = out[k] * SENSOR_RANGE, out[k + 1] * 20.0
-        if d >= SENSOR_RANGE:
+        car = read_approach(out[k], out[k + 1])
+        if car is None:
             continue
-        speed = d / tta if tta > 1e-6 and d > 0 else 0.1
-        d = float(np.clip(d + rng.uniform(-10, 10), -10.0, SENSOR_RANGE - 1.0))
-        speed = max(speed + rng.uniform(-2, 2), 0.1)
-        out[k] = d / SENSOR_RANGE
-        out[k + 1] = np.clip(max(d, 0.0) / speed, 0.0, 20.0) / 20.0
+        d = float(np.clip(car[0] + rng.uniform(-10, 10), -10.0, SENSOR_RANGE - 1.0))
+        out[k : k + 2] = approach_features(d, max(car[1] + rng.uniform(-2, 2), 0.1))
     return out
 
 

@@ -13,10 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from robustdrive.envs.observation import SENSOR_RANGE, Approach
-
-#: Index of the first extended feature (the ego's distance to the conflict area).
-_EXT = 26
+from robustdrive.envs.observation import EXTENDED, SENSOR_RANGE, Approach, read_approach
 
 
 class AlwaysGoDriver:
@@ -160,26 +157,25 @@ class GapAcceptingDriver:
         """Speed, distance to the conflict area, the oncoming cars it knows of, and cars shown a lane."""
         obs = np.asarray(obs, dtype=np.float64).reshape(-1)
         lanes_n = len(self.zones)
-        per_car = (obs.shape[0] - _EXT - 1) / (2 * lanes_n)
-        if obs.shape[0] <= _EXT or per_car not in (1, 2):
+        per_car = (obs.shape[0] - EXTENDED - 1) / (2 * lanes_n)
+        if obs.shape[0] <= EXTENDED or per_car not in (1, 2):
             raise ValueError(
                 "GapAcceptingDriver needs an extended observation (robustdrive/LeftTurn-v1 or -v2) with "
-                f"{_EXT + 1 + 2 * lanes_n} or {_EXT + 1 + 4 * lanes_n} features, got {obs.shape[0]}"
+                f"{EXTENDED + 1 + 2 * lanes_n} or {EXTENDED + 1 + 4 * lanes_n} features, got {obs.shape[0]}"
             )
         cars = int(per_car)
         v = obs[0] * self.v_max
-        to_conflict = obs[_EXT] * SENSOR_RANGE
+        to_conflict = obs[EXTENDED] * SENSOR_RANGE
         if self.env is not None:
             return v, to_conflict, self.env.lane_approaches(), cars
         lanes: list[list[Approach]] = []
         for i in range(lanes_n):
             seen = []
             for j in range(cars):
-                k = _EXT + 1 + 2 * (i * cars + j)
-                d, tta = obs[k] * SENSOR_RANGE, obs[k + 1] * 20.0
-                if d < SENSOR_RANGE:
-                    speed = d / tta if tta > 1e-6 and d > 0 else 0.1
-                    seen.append(Approach(d, speed, self.car_length))
+                k = EXTENDED + 1 + 2 * (i * cars + j)
+                car = read_approach(obs[k], obs[k + 1])
+                if car is not None:
+                    seen.append(Approach(*car, self.car_length))
             lanes.append(seen)
         return v, to_conflict, lanes, cars
 

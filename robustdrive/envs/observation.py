@@ -52,7 +52,11 @@ OBSERVATIONS = ("paper", "extended", "extended2")
 CARS_PER_LANE = {"paper": 0, "extended": 1, "extended2": 2}
 SECTORS = ("front", "rear", "left_front", "left_rear", "right_front", "right_rear")
 SENSOR_RANGE = 200.0
+#: Time-to-arrival features are clipped to and scaled by this (s).
+TTA_RANGE = 20.0
 EMPTY_SECTOR = (1.0, 0.0, 0.0, 0.0)
+#: Index of the first extended feature (the ego's distance to the conflict area), after the paper's.
+EXTENDED = 2 + 4 * len(SECTORS)
 
 
 @dataclass(frozen=True)
@@ -153,6 +157,26 @@ def paper_features(ego: VehicleState, others: list[VehicleState], v_max: float) 
     return feats
 
 
+def approach_features(distance: float, speed: float) -> list[float]:
+    """One shown oncoming car: its distance to the crossing point and its time to arrival, normalised."""
+    return [
+        min(max(distance, -10.0), SENSOR_RANGE) / SENSOR_RANGE,
+        min(max(distance, 0.0) / max(speed, 0.1), TTA_RANGE) / TTA_RANGE,
+    ]
+
+
+def read_approach(distance_feature: float, tta_feature: float) -> tuple[float, float] | None:
+    """The (distance, speed) an observation shows for one car slot, or None for an empty slot.
+
+    The speed is recovered from distance / time to arrival; a car at or past the crossing point shows no
+    time, and reads as nearly standing (0.1 m/s), the cautious assumption.
+    """
+    d, tta = distance_feature * SENSOR_RANGE, tta_feature * TTA_RANGE
+    if d >= SENSOR_RANGE:
+        return None
+    return d, (d / tta if tta > 1e-6 and d > 0 else 0.1)
+
+
 def extended_features(to_conflict: float, lanes: list[list[Approach]], cars: int = 1) -> list[float]:
     """The extra features of ``LeftTurn-v1`` (``cars`` = 1) and ``-v2`` (2): see the module docstring."""
     feats = [min(max(to_conflict, -20.0), SENSOR_RANGE) / SENSOR_RANGE]
@@ -161,9 +185,5 @@ def extended_features(to_conflict: float, lanes: list[list[Approach]], cars: int
             if j >= len(approaching):
                 feats += [1.0, 1.0]
                 continue
-            a = approaching[j]
-            feats += [
-                min(max(a.distance, -10.0), SENSOR_RANGE) / SENSOR_RANGE,
-                min(max(a.distance, 0.0) / max(a.speed, 0.1), 20.0) / 20.0,
-            ]
+            feats += approach_features(approaching[j].distance, approaching[j].speed)
     return feats
