@@ -15,7 +15,7 @@ from __future__ import annotations
 import logging
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import torch
@@ -48,6 +48,9 @@ class DaggerConfig:
     #: Minibatch gradient steps of each round's refit on all labels so far (a fixed count, not epochs:
     #: the sharp brake/go boundary needs thousands of steps, and epochs would grow with the data).
     gradient_steps: int = 5000
+    #: Gradient steps of the last round's refit (0: ``gradient_steps``): the final clone is fitted on
+    #: all the data, so it is where a long fit pays, while the earlier rounds only steer the rollouts.
+    final_gradient_steps: int = 0
     #: Minibatch size.
     batch_size: int = 256
     #: Adam learning rate.
@@ -76,6 +79,17 @@ class DaggerConfig:
     #: unprivileged expert is a function of the observation, so any observation can be labelled without
     #: simulating it). They teach the clone the boundary between braking and going around its states.
     augment: int = 0
+
+
+class DaggerResult(NamedTuple):
+    """What DAgger leaves besides the fitted policy."""
+
+    #: One row a round: round, beta, samples, loss and the quick check's SR, CR, AS.
+    history: list[dict[str, Any]]
+    #: Every labelled observation (visited and jittered), for a behaviour term during RL fine-tuning.
+    observations: np.ndarray
+    #: The expert's action for each observation.
+    actions: np.ndarray
 
 
 def learner(policy: Any) -> SB3Victim:
@@ -114,22 +128,25 @@ def jitter(obs: np.ndarray, rng: np.random.Generator, lanes: int, cars: int, v_m
 
 
 def fit(
-    policy: Any, obs: np.ndarray, actions: np.ndarray, config: DaggerConfig, rng: np.random.Generator
-) -> float:
-    """Regress the policy's deterministic action on the labels (weighted MSE); returns the final loss.
+    policy: Any, obs: np.ndarray, actions: np.ndarray, config: DaggerConfig, rng: np.random.Generator,
+    steps: int | None = None,
+) -> float:  # fmt: skip
+    """Regress the policy's deterministic action on the labels (weighted MSE) for ``steps`` (default
+    ``config.gradient_steps``) minibatch steps; returns the final loss.
 
     TD3's target actor is set to the fitted actor, so that fine-tuning starts from the clone.
     """
     act = learner(policy).action_tensor
     opt = torch.optim.Adam(actor_parameters(policy), lr=config.learning_rate)
     # Annealed to zero: the last, small steps sharpen the brake/go boundary that a constant rate blurs.
-    schedule = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(config.gradient_steps, 1))
+    steps = config.gradient_steps if steps is None else steps
+    schedule = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(steps, 1))
     x = torch.as_tensor(obs, dtype=torch.float32)
     y = torch.as_tensor(actions, dtype=torch.float32)
     weights = torch.where(y < 0.99, config.brake_weight, 1.0)
     policy.train()
     losses: list[float] = []
-    for _ in range(config.gradient_steps):
+    for _ in range(steps):
         idx = torch.as_tensor(rng.integers(0, len(x), size=min(config.batch_size, len(x))))
         w = weights[idx]
         loss = (w * (act(x[idx]) - y[idx]) ** 2).sum() / w.sum()
@@ -151,7 +168,7 @@ def dagger(
     policy: Any,
     config: DaggerConfig = DaggerConfig(),
     on_round: Callable[[dict[str, Any]], None] | None = None,
-) -> list[dict[str, Any]]:
+) -> DaggerResult:
     """Train ``policy`` (an SB3 PPO, SAC or TD3 policy on an extended observation) by DAgger in ``env``."""
     rng = np.random.default_rng(config.seed)
     env.reset(seed=config.seed)  # starts SUMO so the expert can read the junction geometry
@@ -186,7 +203,9 @@ def dagger(
                 action = label if rng.random() < beta else student.act(obs)
                 obs, _, terminated, truncated, _ = env.step(action)
                 done = terminated or truncated
-        loss = fit(policy, np.asarray(xs), np.asarray(ys), config, rng)
+        last = k == config.rounds and config.final_gradient_steps
+        steps = config.final_gradient_steps if last else config.gradient_steps
+        loss = fit(policy, np.asarray(xs), np.asarray(ys), config, rng, steps)
         check = episode_metrics(
             rollout(env, student, config.check_episodes, seed=config.seed + 100_000 + k * 1000)
         )
@@ -197,4 +216,4 @@ def dagger(
                  k, len(xs), loss, row["SR"], row["CR"], row["AS"])  # fmt: skip
         if on_round is not None:
             on_round(row)
-    return history
+    return DaggerResult(history, np.asarray(xs), np.asarray(ys))

@@ -54,6 +54,8 @@ log = logging.getLogger(__name__)
 ALGOS = ("ppo", "sac", "td3", "fni")
 #: The file of a run folder that names its latest complete checkpoint.
 CHECKPOINT = "checkpoint.json"
+#: DAgger's labels in a run folder, for FNI's behaviour term (``bc_weight``).
+DEMONSTRATIONS = "demonstrations.npz"
 #: Seeds of the final clean evaluation (as in every report) and of the learning-curve checks.
 EVAL_SEED = 0
 CURVE_SEED = 100_000
@@ -374,6 +376,7 @@ def _train(config: VictimConfig, run: Path, state: dict[str, Any] | None, callba
             buffer_file = run / state["dir"] / "replay_buffer.npz"
             if buffer_file.is_file():
                 load_replay_buffer(getattr(model, "replay_buffer"), buffer_file)  # noqa: B009
+            _reload_demonstrations(model, run)
             model.set_random_seed(config.seed + start)
         t0, before = time.perf_counter(), float(state["train_seconds"]) if state else 0.0
 
@@ -443,7 +446,18 @@ def _imitate(model: BaseAlgorithm, env: Any, config: VictimConfig, run: Path) ->
         rows.append(row)
         _write_curve(run / "imitation.csv", rows)
 
-    dagger(env, model.policy, DaggerConfig(**config.imitation), on_round=on_round)
+    result = dagger(env, model.policy, DaggerConfig(**config.imitation), on_round=on_round)
+    if getattr(model, "bc_weight", 0.0) > 0:
+        # Kept beside the checkpoints (too big for them) so that a resumed run has them too.
+        np.savez_compressed(run / DEMONSTRATIONS, observations=result.observations, actions=result.actions)
+        model.set_demonstrations(result.observations, result.actions)  # type: ignore[attr-defined]
+
+
+def _reload_demonstrations(model: BaseAlgorithm, run: Path) -> None:
+    """A resumed model's behaviour term gets the demonstrations DAgger left in the run folder."""
+    if getattr(model, "bc_weight", 0.0) > 0:
+        with np.load(run / DEMONSTRATIONS) as data:
+            model.set_demonstrations(data["observations"], data["actions"])  # type: ignore[attr-defined]
 
 
 def _write_curve(path: Path, rows: list[dict[str, float]]) -> None:

@@ -64,18 +64,19 @@ def test_jitter_moves_only_what_the_expert_reads_and_keeps_empty_lanes_empty() -
 def test_dagger_aggregates_labels_over_rounds(env: LeftTurnEnv) -> None:
     model = _model("ppo", env)
     config = DaggerConfig(rounds=1, episodes_per_round=2, gradient_steps=20, check_episodes=1)
-    history = dagger(env, model.policy, config)
+    history, observations, actions = dagger(env, model.policy, config)
     assert [h["round"] for h in history] == [0, 1]
     assert history[0]["beta"] == 1.0 and history[1]["beta"] == 0.5
     assert history[1]["samples"] > history[0]["samples"] > 0
     assert all(np.isfinite(h["loss"]) for h in history)
+    assert len(observations) == len(actions) == history[-1]["samples"]  # every label, for a later BC term
 
 
 def test_augmented_dagger_labels_jittered_copies_with_the_unprivileged_expert(env: LeftTurnEnv) -> None:
     model = _model("sac", env)
     small = {"rounds": 0, "episodes_per_round": 1, "gradient_steps": 5, "check_episodes": 1}
-    plain = dagger(env, model.policy, DaggerConfig(**small, privileged=False))
-    augmented = dagger(env, model.policy, DaggerConfig(**small, privileged=False, augment=3))
+    plain = dagger(env, model.policy, DaggerConfig(**small, privileged=False)).history
+    augmented = dagger(env, model.policy, DaggerConfig(**small, privileged=False, augment=3)).history
     assert augmented[0]["samples"] == 4 * plain[0]["samples"]  # same seeded episode, 3 copies a state
     with pytest.raises(ValueError, match="augment needs the unprivileged expert"):
         dagger(env, model.policy, DaggerConfig(**small, augment=1))

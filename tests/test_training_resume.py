@@ -14,6 +14,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from robustdrive import cli
 from robustdrive.training import (
     CHECKPOINT,
+    DEMONSTRATIONS,
     TrainingInterrupted,
     VictimConfig,
     load_victim_config,
@@ -140,3 +141,36 @@ def test_ctrl_c_in_the_cli_prints_how_to_resume(
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "step 1234" in err
     assert f"robustdrive train-victim --resume '{tmp_path / 'my run'}'" in err
+
+
+class Demonstrations(BaseCallback):
+    """Records how many demonstrations the (resumed) model's behaviour term has when training starts."""
+
+    count = -1
+
+    def _on_training_start(self) -> None:
+        self.count = len(self.model.demonstrations[0])
+
+    def _on_step(self) -> bool:
+        return True
+
+
+def test_a_resumed_fni_fine_tune_gets_dagger_labels_back_for_its_behaviour_term(tmp_path: Path) -> None:
+    from importlib import resources
+
+    path = Path(str(resources.files("robustdrive.configs").joinpath("victims/fni-dagger.yaml")))
+    base = load_victim_config("fni", path, timesteps=120, checkpoint_every=50, curve_every=0, eval_episodes=1)
+    small = {"rounds": 0, "episodes_per_round": 1, "augment": 1, "gradient_steps": 10, "check_episodes": 1}
+    config = VictimConfig.from_dict({**base.__dict__, "freeze_actor_steps": 0,
+                                     "imitation": {**base.imitation, **small},
+                                     "hyperparams": {**base.hyperparams, **FAST["fni"]}})  # fmt: skip
+    with pytest.raises(TrainingInterrupted) as stop:
+        train_victim(config, tmp_path, command="test", callback=StopAt(100))
+    run = stop.value.run
+    samples = int((run / "imitation.csv").read_text().splitlines()[-1].split(",")[2])
+    with np.load(run / DEMONSTRATIONS) as saved:
+        assert len(saved["observations"]) == len(saved["actions"]) == samples > 0
+    probe = Demonstrations()
+    resume_victim(run, command="test resume", callback=probe)
+    assert probe.count == samples
+    assert inspect_sb3(run / "model.zip")["num_timesteps"] == 120

@@ -14,6 +14,10 @@ near future to SAC. This is that agent built on stable-baselines3's SAC:
   than any safe future within ``safe_horizon`` steps.
 - actor loss ``α log π(a|s) − min Q(s, a) + β·f(s, a)``, ``a = π(s)``, differentiable through the
   imagined rollout; ``β = exp(log β)`` is a Lagrange multiplier moved each update toward ``target_fear``.
+- optionally (``bc_weight`` > 0, after :meth:`FNI.set_demonstrations`) a behaviour term
+  ``bc_weight·mean|Q|·(μ(s_D) − a_D)²`` on demonstration pairs, TD3+BC's regulariser (Fujimoto & Gu,
+  2021; ``bc_weight`` = 1/α, their α = 2.5): fine-tuning an imitated actor then improves on what it
+  imitated instead of climbing the critic's extrapolation off the demonstrated actions.
 
 Where this differs from FNI-RL's code: the fear is per state and carries the actor's gradient (FNI-RL's is
 one batch scalar computed without gradient, so it only shifts its losses by a constant); there is no
@@ -208,6 +212,7 @@ class FNI(SAC):
         beta_init: float = 1.0,
         beta_lr: float = 1e-4,
         safe_horizon: int = 10,
+        bc_weight: float = 0.0,
         _init_setup_model: bool = True,
         **sac_kwargs: Any,
     ) -> None:
@@ -218,8 +223,8 @@ class FNI(SAC):
             raise ValueError("FNI supports one-step returns only; drop n_steps")
         if min(horizon, ensemble_size, model_train_freq, fear_batch_size) < 1:
             raise ValueError("horizon, ensemble_size, model_train_freq and fear_batch_size must be >= 1")
-        if not 0.0 <= uncertainty_weight <= 1.0 or beta_init <= 0.0:
-            raise ValueError("uncertainty_weight must be in [0, 1] and beta_init > 0")
+        if not 0.0 <= uncertainty_weight <= 1.0 or beta_init <= 0.0 or bc_weight < 0.0:
+            raise ValueError("uncertainty_weight must be in [0, 1], beta_init > 0 and bc_weight >= 0")
         super().__init__(policy, env, replay_buffer_class=buffer_cls, _init_setup_model=False, **sac_kwargs)
         #: Members of the dynamics ensemble.
         self.ensemble_size = ensemble_size
@@ -247,6 +252,10 @@ class FNI(SAC):
         self.beta_lr = beta_lr
         #: H in SMBPO's violation penalty: a crash must cost more than H steps of the best reward.
         self.safe_horizon = safe_horizon
+        #: Weight of the behaviour term on the demonstrations (0: none).
+        self.bc_weight = bc_weight
+        #: Demonstration observations and actions of the behaviour term: per session, not saved.
+        self.demonstrations: tuple[torch.Tensor, torch.Tensor] | None = None
         self._last_model_fit = 0
         self._last_fear = 0.0
         #: One row per fit (timesteps, model_loss, cost_loss, beta, fear): not saved.
@@ -269,12 +278,29 @@ class FNI(SAC):
 
     def _excluded_save_params(self) -> list[str]:
         # The buffer class is fixed by __init__; the bounds are rebuilt; the history is per session.
-        extra = ["replay_buffer_class", "fit_history", "_obs_low", "_obs_high"]
+        extra = ["replay_buffer_class", "fit_history", "demonstrations", "_obs_low", "_obs_high"]
         return [*super()._excluded_save_params(), *extra]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         state_dicts, variables = super()._get_torch_save_params()
         return [*state_dicts, "dynamics", "dynamics_optimizer", "beta_optimizer"], [*variables, "log_beta"]
+
+    def set_demonstrations(self, obs: np.ndarray, actions: np.ndarray) -> None:
+        """The (observation, action) pairs the behaviour term keeps the actor's mean near."""
+        if len(obs) != len(actions) or len(obs) == 0:
+            raise ValueError(f"demonstrations need one action per observation: {len(obs)}, {len(actions)}")
+        x = torch.as_tensor(np.asarray(obs), dtype=torch.float32, device=self.device)
+        y = torch.as_tensor(np.asarray(actions), dtype=torch.float32, device=self.device)
+        self.demonstrations = (x, y.reshape(len(x), -1))
+
+    def _behaviour_loss(self, batch_size: int) -> torch.Tensor:
+        """Mean squared gap between the actor's mean action and the demonstrated one, on a minibatch."""
+        if self.demonstrations is None:
+            raise ValueError("FNI's bc_weight needs demonstrations: add an imitation: section to the config")
+        obs, actions = self.demonstrations
+        idx = torch.randint(len(obs), (batch_size,), device=self.device)
+        mean = self.actor(obs[idx], deterministic=True)
+        return (mean - actions[idx]).square().mean()
 
     @property
     def beta(self) -> float:
@@ -342,6 +368,7 @@ class FNI(SAC):
         violation = self.violation_value()
         stats: dict[str, list[float]] = {k: [] for k in ("ent_coef", "ent_coef_loss", "actor", "critic")}
         stats["fear"] = []
+        stats["bc"] = []
 
         for step in range(gradient_steps):
             data = self.replay_buffer.sample_costs(batch_size, env=self._vec_normalize_env)
@@ -376,6 +403,12 @@ class FNI(SAC):
                 k = self.fear_batch_size
                 fear = self.fear(data.observations[:k], actions_pi[:k])
                 actor_loss = actor_loss + beta * fear.mean()
+            if self.bc_weight > 0:
+                # TD3+BC's scale: the Q term's size, so bc_weight means the same whatever the reward scale.
+                q_scale = q_pi.detach().abs().mean()
+                bc = self._behaviour_loss(batch_size)
+                actor_loss = actor_loss + self.bc_weight * q_scale * bc
+                stats["bc"].append(bc.item())
             self.actor.optimizer.zero_grad()
             actor_loss.backward()
             self.actor.optimizer.step()
@@ -404,6 +437,8 @@ class FNI(SAC):
         self.logger.record("train/critic_loss", np.mean(stats["critic"]))
         if stats["ent_coef_loss"]:
             self.logger.record("train/ent_coef_loss", np.mean(stats["ent_coef_loss"]))
+        if stats["bc"]:
+            self.logger.record("fni/bc_loss", np.mean(stats["bc"]))
         self.logger.record("fni/beta", self.beta)
         self.logger.record("fni/fear", self._last_fear)
         self.logger.record("fni/violation_value", violation)

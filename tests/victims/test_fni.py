@@ -128,3 +128,29 @@ def test_bad_settings_are_refused_with_the_fix() -> None:
         FNI("MlpPolicy", DangerEnv(), replay_buffer_class=ReplayBuffer)
     with pytest.raises(ValueError, match="must be >= 1"):
         FNI("MlpPolicy", DangerEnv(), horizon=0)
+
+
+def _safe_mean_action(model: FNI) -> float:
+    with torch.no_grad():
+        return float(model.actor(PROBE_OBS[1:2], deterministic=True))
+
+
+def test_the_behaviour_term_keeps_the_actor_near_its_demonstrations() -> None:
+    """Alone, this FNI ends far from the demonstrated +0.5 on a safe state (its fear of the unknown brakes
+    it); the behaviour term holds the actor near the demonstrations while the critics and the fear learn."""
+    torch.set_num_threads(1)
+    settings = {"seed": 0, "device": "cpu", "learning_starts": 50, "model_train_freq": 100,
+                "model_gradient_steps": 50, "horizon": 2, "model_hidden": 32,
+                "policy_kwargs": {"net_arch": [32, 32]}}  # fmt: skip
+    free = FNI("MlpPolicy", DangerEnv(), **settings).learn(400)
+    anchored = FNI("MlpPolicy", DangerEnv(), bc_weight=5.0, **settings)
+    demo_obs = np.random.default_rng(0).uniform(0, 1, (500, 3)).astype(np.float32)
+    anchored.set_demonstrations(demo_obs, np.full((500, 1), 0.5, dtype=np.float32))
+    anchored.learn(400)
+    assert abs(_safe_mean_action(free) - 0.5) > 0.5
+    assert abs(_safe_mean_action(anchored) - 0.5) < 0.3
+    assert anchored.fit_history and anchored.logger.name_to_value["fni/bc_loss"] < 0.05
+    with pytest.raises(ValueError, match="bc_weight needs demonstrations: add an imitation: section"):
+        FNI("MlpPolicy", DangerEnv(), bc_weight=1.0, **settings).learn(60)
+    with pytest.raises(ValueError, match="one action per observation: 500, 3"):
+        anchored.set_demonstrations(demo_obs, np.zeros((3, 1)))
