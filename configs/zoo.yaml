@@ -45,3 +45,10 @@ td3:
   scenario: default
   seed: 1
   description: "competent TD3: its actor a DAgger clone of the gap driver on the two-cars-a-lane observation (seed 1: with seed 0 the SAC and TD3 actors start from the same weights)"
+fni:
+  algo: fni
+  config: victims/fni-dagger.yaml
+  env: robustdrive/LeftTurn-v2
+  scenario: default
+  seed: 2
+  description: "competent FNI-style agent: a DAgger clone of the gap driver fine-tuned by FNI with a TD3+BC behaviour term, on the two-cars-a-lane observation (seed 2: SAC's seed 0 and TD3's seed 1 taken)"

@@ -11,9 +11,9 @@ timesteps: 12000
 freeze_actor_steps: 2000
 hyperparams:
   policy_kwargs:
-    net_arch: [256, 256]
+    net_arch: [256, 256, 256]
     activation_fn: ReLU
-  bc_weight: 0.4
+  bc_weight: 1.0
   # The fear model and the multiplier as in configs/victims/fni.yaml.
   ensemble_size: 5
   model_lr: 0.001
@@ -35,9 +35,10 @@ imitation:
   plan_ahead: true
   stop_buffer: 3.0
   hold_distance: 5.0
-  augment: 10
+  augment: 20
   rounds: 8
-  episodes_per_round: 40
+  episodes_per_round: 60
   gradient_steps: 8000
+  final_gradient_steps: 60000
   brake_weight: 2.0
   check_episodes: 30

@@ -15,13 +15,13 @@ hyperparams:
   clip_range: 0.1
   ent_coef: 0.0
   policy_kwargs:
-    net_arch: [256, 256]
+    net_arch: [256, 256, 256]
     activation_fn: ReLU
     # A narrow exploration noise keeps the clone's behaviour while PPO fine-tunes it.
     log_std_init: -1.5
 imitation:
   # The expert reads only the observation, so the clone can match it exactly and any nearby observation
-  # can be labelled (augment: 10 jittered copies of each visited state). It keeps a braking reserve (plans
+  # can be labelled (augment: 20 jittered copies of each visited state). It keeps a braking reserve (plans
   # to stop at 40% of full braking) so that a late decision of the clone is still recoverable, slows down
   # to meet a later gap (plan_ahead), plans to stop 3 m short of the conflict area and holds there with
   # full braking (hold_distance) instead of creeping: clones that crept ended up in the oncoming lanes.
@@ -31,9 +31,13 @@ imitation:
   plan_ahead: true
   stop_buffer: 3.0
   hold_distance: 5.0
-  augment: 10
+  augment: 20
   rounds: 8
-  episodes_per_round: 40
+  episodes_per_round: 60
   gradient_steps: 8000
+  # The last round's refit, on all ~330k labels, runs 60,000 steps (the earlier rounds only steer the
+  # rollouts). In a fit study on fixed labels, two layers and 8,000 steps left 8.6% of the labels off by
+  # more than 0.3; three layers and 60,000 steps on 7x the labels, 2.8% (and 3.2% on held-out states).
+  final_gradient_steps: 60000
   brake_weight: 2.0
   check_episodes: 30

@@ -6,7 +6,7 @@ env: robustdrive/LeftTurn-v2
 timesteps: 0
 hyperparams:
   policy_kwargs:
-    net_arch: [256, 256]
+    net_arch: [256, 256, 256]
     activation_fn: ReLU
 imitation:
   privileged: false
@@ -15,9 +15,10 @@ imitation:
   plan_ahead: true
   stop_buffer: 3.0
   hold_distance: 5.0
-  augment: 10
+  augment: 20
   rounds: 8
-  episodes_per_round: 40
+  episodes_per_round: 60
   gradient_steps: 8000
+  final_gradient_steps: 60000
   brake_weight: 2.0
   check_episodes: 30
