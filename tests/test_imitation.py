@@ -72,6 +72,23 @@ def test_dagger_aggregates_labels_over_rounds(env: LeftTurnEnv) -> None:
     assert len(observations) == len(actions) == history[-1]["samples"]  # every label, for a later BC term
 
 
+def test_only_the_last_round_fits_for_final_gradient_steps(env: LeftTurnEnv, monkeypatch) -> None:
+    from robustdrive import imitation
+
+    steps: list[int] = []
+    real = imitation.fit
+
+    def recording(*args, **kwargs):
+        steps.append(args[5])
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(imitation, "fit", recording)
+    config = DaggerConfig(rounds=2, episodes_per_round=1, gradient_steps=3, final_gradient_steps=7,
+                          check_episodes=1)  # fmt: skip
+    dagger(env, _model("td3", env).policy, config)
+    assert steps == [3, 3, 7]
+
+
 def test_augmented_dagger_labels_jittered_copies_with_the_unprivileged_expert(env: LeftTurnEnv) -> None:
     model = _model("sac", env)
     small = {"rounds": 0, "episodes_per_round": 1, "gradient_steps": 5, "check_episodes": 1}
