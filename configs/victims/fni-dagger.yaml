@@ -1,9 +1,9 @@
-# A competent FNI-style victim (issue 3): FNI from scratch converges to "always go" like SAC, and an
-# imitated actor fine-tuned by plain FNI drifted back to it within 2k steps of unfreezing (SR 0.85 -> 0.00).
+# A competent FNI-style victim (issue 3): FNI from scratch learned to wait (fni-paper: 97% timeouts), and an
+# imitated actor fine-tuned by plain FNI crashed within 2k steps of unfreezing (SR 0.85 -> 0.00, CR 0.70).
 # So the actor starts as a DAgger clone of the scripted gap driver on LeftTurn-v2 (the expert of
-# ppo-dagger.yaml) and the fine-tune keeps TD3+BC's behaviour term on DAgger's labels (bc_weight = 1/α,
-# their α = 2.5): the critics, the dynamics ensemble, the fear and β all learn, and the actor improves on
-# the clone instead of climbing the critic's extrapolation. The paper's reward is the RL reward.
+# ppo-dagger.yaml) and the fine-tune keeps TD3+BC's behaviour term on DAgger's labels: the critics, the
+# dynamics ensemble, the fear and β all learn, and the actor stays near the clone instead of climbing the
+# critic's extrapolation. The paper's reward is the RL reward.
 algo: fni
 env: robustdrive/LeftTurn-v2
 timesteps: 12000
@@ -13,6 +13,7 @@ hyperparams:
   policy_kwargs:
     net_arch: [256, 256, 256]
     activation_fn: ReLU
+  # 1/α in TD3+BC's terms; their α = 2.5 (0.4) let an earlier 2x256 clone slip from SR 0.78 to 0.71.
   bc_weight: 1.0
   # The fear model and the multiplier as in configs/victims/fni.yaml.
   ensemble_size: 5
