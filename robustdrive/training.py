@@ -101,6 +101,8 @@ class VictimConfig:
             from robustdrive.imitation import DaggerConfig
 
             check_keys(DaggerConfig, self.imitation, "imitation")
+        elif self.hyperparams.get("bc_weight"):
+            raise ValueError("hyperparams.bc_weight needs demonstrations: add an imitation: section")
         if self.checkpoint_every < 0 or self.curve_every < 0:
             raise ValueError("checkpoint_every and curve_every must be >= 0")
 
@@ -456,6 +458,8 @@ def _imitate(model: BaseAlgorithm, env: Any, config: VictimConfig, run: Path) ->
 def _reload_demonstrations(model: BaseAlgorithm, run: Path) -> None:
     """A resumed model's behaviour term gets the demonstrations DAgger left in the run folder."""
     if getattr(model, "bc_weight", 0.0) > 0:
+        if not (run / DEMONSTRATIONS).is_file():
+            raise ValueError(f"{run}: {DEMONSTRATIONS} is missing, which bc_weight needs; train the run anew")
         with np.load(run / DEMONSTRATIONS) as data:
             model.set_demonstrations(data["observations"], data["actions"])  # type: ignore[attr-defined]
 

@@ -160,7 +160,14 @@ def test_a_resumed_fni_fine_tune_gets_dagger_labels_back_for_its_behaviour_term(
 
     path = Path(str(resources.files("robustdrive.configs").joinpath("victims/fni-dagger.yaml")))
     base = load_victim_config("fni", path, timesteps=120, checkpoint_every=50, curve_every=0, eval_episodes=1)
-    small = {"rounds": 0, "episodes_per_round": 1, "augment": 1, "gradient_steps": 10, "check_episodes": 1}
+    small = {
+        "rounds": 0,
+        "episodes_per_round": 1,
+        "augment": 1,
+        "gradient_steps": 10,
+        "final_gradient_steps": 10,
+        "check_episodes": 1,
+    }
     config = VictimConfig.from_dict({**base.__dict__, "freeze_actor_steps": 0,
                                      "imitation": {**base.imitation, **small},
                                      "hyperparams": {**base.hyperparams, **FAST["fni"]}})  # fmt: skip

@@ -187,7 +187,14 @@ def test_a_dagger_config_trains_a_clone_that_loads_as_a_victim(tmp_path: Path, a
 
     path = Path(str(resources.files("robustdrive.configs").joinpath(f"victims/{algo}-dagger.yaml")))
     config = load_victim_config(algo, path, eval_episodes=2, timesteps=64 if algo == "ppo" else 0)
-    small = {"rounds": 1, "episodes_per_round": 1, "augment": 1, "gradient_steps": 10, "check_episodes": 1}
+    small = {
+        "rounds": 1,
+        "episodes_per_round": 1,
+        "augment": 1,
+        "gradient_steps": 10,
+        "final_gradient_steps": 10,
+        "check_episodes": 1,
+    }
     hyperparams = {**config.hyperparams, **({"n_steps": 64, "batch_size": 32} if algo == "ppo" else {})}
     config = type(config).from_dict({**config.__dict__, "hyperparams": hyperparams,
                                      "imitation": {**config.imitation, **small}})  # fmt: skip
@@ -203,7 +210,14 @@ def test_a_frozen_actor_keeps_the_clone_while_the_value_function_learns(tmp_path
     from importlib import resources
 
     path = Path(str(resources.files("robustdrive.configs").joinpath("victims/ppo-dagger.yaml")))
-    small = {"rounds": 0, "episodes_per_round": 1, "augment": 1, "gradient_steps": 10, "check_episodes": 1}
+    small = {
+        "rounds": 0,
+        "episodes_per_round": 1,
+        "augment": 1,
+        "gradient_steps": 10,
+        "final_gradient_steps": 10,
+        "check_episodes": 1,
+    }
 
     def run(timesteps: int, name: str) -> Any:
         config = load_victim_config("ppo", path, eval_episodes=1, timesteps=timesteps, curve_every=0)
@@ -230,6 +244,8 @@ def test_a_bad_imitation_key_or_activation_is_one_line() -> None:
         load_victim_config("ppo", imitation={"rounds_": 1})
     with pytest.raises(ValueError, match="timesteps must be >= 1"):
         load_victim_config("ppo", timesteps=0)
+    with pytest.raises(ValueError, match="bc_weight needs demonstrations: add an imitation: section"):
+        load_victim_config("fni", hyperparams={"bc_weight": 1.0})
     from robustdrive.training import _hyperparams
 
     with pytest.raises(ValueError, match="unknown activation_fn 'Relu'; choose one of"):
