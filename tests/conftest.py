@@ -75,6 +75,27 @@ def make_env() -> Iterator[Callable[..., Any]]:
         env.close()
 
 
+@pytest.fixture(scope="session")
+def small_dagger_config() -> Callable[..., Any]:
+    """The packaged ``configs/victims/<algo>-dagger.yaml`` shrunk to seconds: ``rounds`` DAgger rounds of
+    one episode, one jittered copy a state, 10-step refits (the last one too), a one-episode check; the
+    other keyword arguments replace top-level fields, ``hyperparams`` is merged into the config's."""
+    from importlib import resources
+
+    from robustdrive.training import VictimConfig, load_victim_config
+
+    def make(algo: str, rounds: int = 0, hyperparams: dict[str, Any] | None = None, **fields: Any) -> Any:
+        path = resources.files("robustdrive.configs").joinpath(f"victims/{algo}-dagger.yaml")
+        base = load_victim_config(algo, str(path))
+        small = {"rounds": rounds, "episodes_per_round": 1, "augment": 1, "gradient_steps": 10,
+                 "final_gradient_steps": 10, "check_episodes": 1}  # fmt: skip
+        merged = {**base.hyperparams, **(hyperparams or {})}
+        shrunk = {"imitation": {**base.imitation, **small}, "hyperparams": merged}
+        return VictimConfig.from_dict({**base.__dict__, **fields, **shrunk})
+
+    return make
+
+
 @pytest.fixture
 def env(make_env: Callable[..., Any]) -> Any:
     """A default LeftTurn-v0 env (libsumo, paper observation), closed after the test."""

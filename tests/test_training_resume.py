@@ -155,22 +155,11 @@ class Demonstrations(BaseCallback):
         return True
 
 
-def test_a_resumed_fni_fine_tune_gets_dagger_labels_back_for_its_behaviour_term(tmp_path: Path) -> None:
-    from importlib import resources
-
-    path = Path(str(resources.files("robustdrive.configs").joinpath("victims/fni-dagger.yaml")))
-    base = load_victim_config("fni", path, timesteps=120, checkpoint_every=50, curve_every=0, eval_episodes=1)
-    small = {
-        "rounds": 0,
-        "episodes_per_round": 1,
-        "augment": 1,
-        "gradient_steps": 10,
-        "final_gradient_steps": 10,
-        "check_episodes": 1,
-    }
-    config = VictimConfig.from_dict({**base.__dict__, "freeze_actor_steps": 0,
-                                     "imitation": {**base.imitation, **small},
-                                     "hyperparams": {**base.hyperparams, **FAST["fni"]}})  # fmt: skip
+def test_a_resumed_fni_fine_tune_gets_dagger_labels_back_for_its_behaviour_term(
+    tmp_path: Path, small_dagger_config: Any
+) -> None:
+    config = small_dagger_config("fni", timesteps=120, checkpoint_every=50, curve_every=0, eval_episodes=1,
+                                 freeze_actor_steps=0, hyperparams=FAST["fni"])  # fmt: skip
     with pytest.raises(TrainingInterrupted) as stop:
         train_victim(config, tmp_path, command="test", callback=StopAt(100))
     run = stop.value.run

@@ -181,49 +181,28 @@ def test_a_plain_sb3_checkpoint_trained_elsewhere_loads(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize("algo", ["ppo", "td3"])
-def test_a_dagger_config_trains_a_clone_that_loads_as_a_victim(tmp_path: Path, algo: str) -> None:
+def test_a_dagger_config_trains_a_clone_that_loads_as_a_victim(
+    tmp_path: Path, algo: str, small_dagger_config: Any
+) -> None:
     """The packaged competent-victim config, shrunk: DAgger rounds in imitation.csv, a safe-loading victim."""
-    from importlib import resources
-
-    path = Path(str(resources.files("robustdrive.configs").joinpath(f"victims/{algo}-dagger.yaml")))
-    config = load_victim_config(algo, path, eval_episodes=2, timesteps=64 if algo == "ppo" else 0)
-    small = {
-        "rounds": 1,
-        "episodes_per_round": 1,
-        "augment": 1,
-        "gradient_steps": 10,
-        "final_gradient_steps": 10,
-        "check_episodes": 1,
-    }
-    hyperparams = {**config.hyperparams, **({"n_steps": 64, "batch_size": 32} if algo == "ppo" else {})}
-    config = type(config).from_dict({**config.__dict__, "hyperparams": hyperparams,
-                                     "imitation": {**config.imitation, **small}})  # fmt: skip
+    ppo = algo == "ppo"
+    config = small_dagger_config(algo, rounds=1, eval_episodes=2, timesteps=64 if ppo else 0,
+                                 hyperparams={"n_steps": 64, "batch_size": 32} if ppo else {})  # fmt: skip
     run = train_victim(config, tmp_path, command="test")
     rows = (run / "imitation.csv").read_text().splitlines()
     assert rows[0].startswith("round,beta,samples,loss,SR,CR") and len(rows) == 3
-    victim = load_victim(str(run / "model.zip"))  # the safe loader rebuilds the ReLU 256-256 policy
+    victim = load_victim(str(run / "model.zip"))  # the safe loader rebuilds the ReLU 3x256 policy
     assert victim.observation_space.shape == (39,)
     assert json.loads((run / "metrics.json").read_text())["episodes"] == 2
 
 
-def test_a_frozen_actor_keeps_the_clone_while_the_value_function_learns(tmp_path: Path) -> None:
-    from importlib import resources
-
-    path = Path(str(resources.files("robustdrive.configs").joinpath("victims/ppo-dagger.yaml")))
-    small = {
-        "rounds": 0,
-        "episodes_per_round": 1,
-        "augment": 1,
-        "gradient_steps": 10,
-        "final_gradient_steps": 10,
-        "check_episodes": 1,
-    }
-
+def test_a_frozen_actor_keeps_the_clone_while_the_value_function_learns(
+    tmp_path: Path, small_dagger_config: Any
+) -> None:
     def run(timesteps: int, name: str) -> Any:
-        config = load_victim_config("ppo", path, eval_episodes=1, timesteps=timesteps, curve_every=0)
-        changes = {"freeze_actor_steps": 64, "imitation": {**config.imitation, **small},
-                   "hyperparams": {**config.hyperparams, "n_steps": 64, "batch_size": 32}}  # fmt: skip
-        config = type(config).from_dict({**config.__dict__, **changes})
+        small = {"n_steps": 64, "batch_size": 32}
+        config = small_dagger_config("ppo", eval_episodes=1, timesteps=timesteps, curve_every=0,
+                                     freeze_actor_steps=64, hyperparams=small)  # fmt: skip
         return _policy_state(train_victim(config, tmp_path / name))
 
     clone, tuned = run(0, "clone"), run(64, "frozen")
