@@ -28,11 +28,14 @@ idx                   feature                                                   
 26                    ego's arc distance to the conflict area, clip(d, −20, 200)/200  [-0.1, 1]
 27+2i                 oncoming lane i: nearest car not yet past the ego's path,       [-0.05, 1]
                       its distance to the crossing point, clip(d, −10, 200)/200
-28+2i                 oncoming lane i: that car's time to arrival,                    [0, 1]
-                      clip(max(d, 0) / max(v, 0.1), 0, 20)/20
+28+2i                 oncoming lane i: that car's signed time to the crossing point,  [-1, 1]
+                      clip(d / max(v, 0.1), −20, 20)/20 (negative once past it)
 ====================  ===========================================================  ===============
 
-Lane i = 0 is the oncoming road's rightmost lane. An empty lane reads ``[1, 1]``.
+Lane i = 0 is the oncoming road's rightmost lane. An empty lane reads ``[1, 1]``. The time keeps its
+sign past the crossing point so that a car still crossing the ego's path shows its speed (−d over the
+time); an unsigned time to arrival reads 0 there, and such a passing car is indistinguishable from one
+standing in the junction.
 
 ``extended2`` (``LeftTurn-v2``, 26 + 1 + 4·lanes floats, 39 on the presets) shows the nearest *two*
 cars of each lane (lane 0's two pairs first, then lane 1's, ...), each as above, ``[1, 1]`` where a lane
@@ -101,7 +104,7 @@ def bounds(observation: str, lanes: int) -> tuple[np.ndarray, np.ndarray]:
     high = [1.0, 1.0] + [1.0, 1.0, 1.0, 1.0] * len(SECTORS)
     cars = CARS_PER_LANE[observation]
     if cars:
-        low += [-0.1] + [-0.05, 0.0] * lanes * cars
+        low += [-0.1] + [-0.05, -1.0] * lanes * cars
         high += [1.0] + [1.0, 1.0] * lanes * cars
     return np.asarray(low, dtype=np.float32), np.asarray(high, dtype=np.float32)
 
@@ -158,23 +161,24 @@ def paper_features(ego: VehicleState, others: list[VehicleState], v_max: float) 
 
 
 def approach_features(distance: float, speed: float) -> list[float]:
-    """One shown oncoming car: its distance to the crossing point and its time to arrival, normalised."""
+    """One shown oncoming car: its distance to the crossing point and its signed time to it, normalised."""
     return [
         min(max(distance, -10.0), SENSOR_RANGE) / SENSOR_RANGE,
-        min(max(distance, 0.0) / max(speed, 0.1), TTA_RANGE) / TTA_RANGE,
+        min(max(distance / max(speed, 0.1), -TTA_RANGE), TTA_RANGE) / TTA_RANGE,
     ]
 
 
 def read_approach(distance_feature: float, tta_feature: float) -> tuple[float, float] | None:
     """The (distance, speed) an observation shows for one car slot, or None for an empty slot.
 
-    The speed is recovered from distance / time to arrival; a car at or past the crossing point shows no
-    time, and reads as nearly standing (0.1 m/s), the cautious assumption.
+    The speed is recovered from distance / signed time (a lower bound where the time is clipped); a car
+    exactly at the crossing point shows no time, and reads as nearly standing (0.1 m/s), the cautious
+    assumption.
     """
     d, tta = distance_feature * SENSOR_RANGE, tta_feature * TTA_RANGE
     if d >= SENSOR_RANGE:
         return None
-    return d, (d / tta if tta > 1e-6 and d > 0 else 0.1)
+    return d, (d / tta if abs(tta) > 1e-6 and d * tta > 0 else 0.1)
 
 
 def extended_features(to_conflict: float, lanes: list[list[Approach]], cars: int = 1) -> list[float]:

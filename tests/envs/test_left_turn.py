@@ -419,6 +419,27 @@ def test_extended2_shows_the_two_nearest_cars_of_each_lane_and_extends_v1(make_e
     assert saw_second
 
 
+def test_shown_cars_read_back_with_their_sumo_speed_also_past_the_crossing_point(make_env) -> None:
+    """The observation's signed time carries each shown car's speed, also while it clears the ego's path
+    (an unsigned time to arrival reads 0 there, so a car passing at 14 m/s looked like one standing)."""
+    env = make_env(observation="extended2")
+    obs, _ = env.reset(seed=3)
+    passing = 0
+    for _ in range(env.config.max_steps):
+        for i, cars in enumerate(env.lane_approaches()):
+            for j, car in enumerate(cars[:2]):
+                k = observation.EXTENDED + 1 + 2 * (2 * i + j)
+                d, v = observation.read_approach(obs[k], obs[k + 1])
+                assert d == pytest.approx(max(car.distance, -10.0), abs=1e-3)
+                if -10.0 < car.distance < -0.5 and car.speed > 1.0:
+                    passing += 1
+                    assert v == pytest.approx(car.speed, rel=1e-3)
+        obs, _, terminated, truncated, _ = env.step(np.array([-1.0], dtype=np.float32))  # wait: cars pass
+        if terminated or truncated:
+            break
+    assert passing >= 3
+
+
 def test_config_object_and_overrides_combine(make_env) -> None:
     from robustdrive.envs import EnvConfig
 

@@ -102,7 +102,7 @@ def test_extended_features_clip_and_encode_empty_lanes() -> None:
     assert feats[0] == pytest.approx(-0.1)  # clipped at -20 m
     assert feats[1:3] == [1.0, 1.0]  # empty lane
     assert feats[3:5] == pytest.approx([0.2, 4.0 / 20.0])  # 40 m, 4 s to arrival
-    assert feats[5:7] == pytest.approx([-0.05, 0.0])  # past the crossing: clipped, no time left
+    assert feats[5:7] == pytest.approx([-0.05, -1.0])  # past the crossing, standing: clipped at -20 s
     slow = extended_features(500.0, [[Approach(distance=150.0, speed=0.0)]])
     assert slow == pytest.approx([1.0, 0.75, 1.0])  # distance clipped at 200 m, tta at 20 s
     two = extended_features(
@@ -111,3 +111,14 @@ def test_extended_features_clip_and_encode_empty_lanes() -> None:
     assert two == pytest.approx(
         [0.05, 0.15, 0.15, 0.45, 0.45, 1.0, 1.0, 1.0, 1.0]
     )  # a third car is not shown
+
+
+@pytest.mark.parametrize("distance", [40.0, -6.8])
+def test_a_shown_car_reads_back_with_its_speed_before_and_past_the_crossing_point(distance: float) -> None:
+    """Past the crossing point the signed time still carries the speed: a car clearing the ego's path at
+    14 m/s must not read as one standing in the junction (the gap driver then waits for nothing)."""
+    features = np.float32(observation.approach_features(distance, 14.0))
+    d, v = observation.read_approach(*features)
+    assert d == pytest.approx(distance, abs=1e-4) and v == pytest.approx(14.0, rel=1e-3)
+    assert observation.read_approach(*observation.approach_features(0.0, 14.0)) == (0.0, 0.1)  # no time
+    assert observation.read_approach(1.0, 1.0) is None  # an empty slot
