@@ -1,7 +1,7 @@
 """Victim training cost: wall time and steps/s of the paper's 12,000 training steps per algorithm, and of
 100 seeded evaluation episodes, on this machine. A benchmark script, not a test.
 
-    python bench/train_victims.py [--algos ppo sac td3] [--timesteps 12000] [--episodes 100]
+    python bench/train_victims.py [--algos ppo sac td3 fni] [--timesteps 12000] [--episodes 100]
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ from pathlib import Path
 def main(argv: list[str] | None = None) -> int:
     """Train each algorithm once (no learning curve) and print the measured figures."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--algos", nargs="+", default=["ppo", "sac", "td3"])
+    parser.add_argument("--algos", nargs="+", default=["ppo", "sac", "td3", "fni"])
     parser.add_argument("--timesteps", type=int, default=12_000)
     parser.add_argument("--episodes", type=int, default=100)
     parser.add_argument("--json", help="also write the figures here")
