@@ -171,9 +171,9 @@ def approach_features(distance: float, speed: float) -> list[float]:
 def read_approach(distance_feature: float, tta_feature: float) -> tuple[float, float] | None:
     """The (distance, speed) an observation shows for one car slot, or None for an empty slot.
 
-    The speed is recovered from distance / signed time (a lower bound where the time is clipped); a car
-    exactly at the crossing point shows no time, and reads as nearly standing (0.1 m/s), the cautious
-    assumption.
+    The speed is recovered from distance / signed time; where the time is clipped (|t| > 20 s: a car
+    slower than |d|/20 m/s) it reads too fast. A car exactly at the crossing point shows no time, and
+    reads as nearly standing (0.1 m/s), the cautious assumption.
     """
     d, tta = distance_feature * SENSOR_RANGE, tta_feature * TTA_RANGE
     if d >= SENSOR_RANGE:

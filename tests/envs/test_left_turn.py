@@ -423,12 +423,13 @@ def test_shown_cars_read_back_with_their_sumo_speed_also_past_the_crossing_point
     """The observation's signed time carries each shown car's speed, also while it clears the ego's path
     (an unsigned time to arrival reads 0 there, so a car passing at 14 m/s looked like one standing)."""
     env = make_env(observation="extended2")
+    shown = observation.CARS_PER_LANE["extended2"]
     obs, _ = env.reset(seed=3)
     passing = 0
     for _ in range(env.config.max_steps):
         for i, cars in enumerate(env.lane_approaches()):
-            for j, car in enumerate(cars[:2]):
-                k = observation.EXTENDED + 1 + 2 * (2 * i + j)
+            for j, car in enumerate(cars[:shown]):
+                k = observation.EXTENDED + 1 + 2 * (shown * i + j)
                 d, v = observation.read_approach(obs[k], obs[k + 1])
                 assert d == pytest.approx(max(car.distance, -10.0), abs=1e-3)
                 if -10.0 < car.distance < -0.5 and car.speed > 1.0:
