@@ -12,27 +12,20 @@ from __future__ import annotations
 import json
 import logging
 import os
-import shlex
-import sys
 import time
 from collections.abc import Callable
 from functools import partial
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 from attacks.adversary_env import AdversaryConfig, AdversaryEnv
 from attacks.methods import Attack, AttackSettings
-from robustdrive import registry
+from robustdrive import registry, seeds
 from robustdrive.evaluation import EpisodeRecord, attack_metrics
 from robustdrive.evaluation.parallel import map_parallel
-from robustdrive.io import atomic_write_text
+from robustdrive.io import atomic_write, atomic_write_text, open_run
 
 log = logging.getLogger(__name__)
-
-#: Adversary training episodes start from this seed (+ the run's seed), far from evaluation seeds 0..n.
-TRAIN_SEED_OFFSET = 1_000_000
 
 
 def make_generator(s: AttackSettings) -> Any:
@@ -119,7 +112,7 @@ def train_adversary(
                 )
             return True
 
-    model = PPO("MlpPolicy", env, seed=s.seed + TRAIN_SEED_OFFSET, device="cpu",
+    model = PPO("MlpPolicy", env, seed=seeds.ADVERSARY_TRAINING.at(s.seed), device="cpu",
                 tensorboard_log=str(out / "tb"), verbose=0, **s.hyperparams)  # fmt: skip
     if s.switch_bias:
         with torch.no_grad():
@@ -131,9 +124,7 @@ def train_adversary(
     finally:
         env.close()
     path = out / "adversary.zip"
-    tmp = out / "adversary.tmp.zip"
-    model.save(tmp)
-    os.replace(tmp, path)
+    atomic_write(path, model.save)
     atomic_write_text(out / "train.json", json.dumps({"timesteps": s.timesteps, "seconds": seconds}))
     return path
 
@@ -261,20 +252,9 @@ def run_attack(
 
     ``record``: also draw the first ``record`` evaluation episodes as PNGs (``out/episodes``).
     """
-    from robustdrive.training import run_metadata
-
     attack = make_attack(s.attack)
     make_generator(s)  # an unknown generator fails here, before anything is written
-    out.mkdir(parents=True, exist_ok=True)
-    config_path = out / "config.yaml"
-    if config_path.is_file():
-        previous = yaml.safe_load(config_path.read_text())
-        if previous != s.to_dict():
-            raise ValueError(f"{out} holds a run with other settings; pass a new --out or delete it")
-    atomic_write_text(config_path, yaml.safe_dump(s.to_dict(), sort_keys=False))
-    atomic_write_text(out / "command.txt", shlex.join(sys.argv) + "\n")
-    if not (out / "meta.json").is_file():
-        atomic_write_text(out / "meta.json", json.dumps(run_metadata(), indent=2))
+    open_run(out, s.to_dict())
     if attack.learns and adversary is None:
         adversary = out / "adversary.zip"
         if adversary.is_file():

@@ -3,10 +3,10 @@
 Everything is an attack run folder (:func:`attacks.runner.run_attack`), so a rerun resumes where it
 stopped. Under ``<root>/<victim>/``:
 
-- ``clean-fit/`` — the victim unattacked on seeds ``FIT_SEED ..`` (far from the evaluation seeds 0..n and
-  from adversary training's 1,000,000 + k): what the detectors learn from;
-- ``clean-calibrate/`` — the same on seeds ``CALIBRATION_SEED ..``: held-out clean episodes that set the
-  thresholds (1% and 5% per step, 5% per episode);
+- ``clean-fit/`` — the victim unattacked on seeds of :data:`robustdrive.seeds.DETECTOR_FIT`: what the
+  detectors learn from;
+- ``clean-calibrate/`` — the same on seeds of :data:`robustdrive.seeds.DETECTOR_CALIBRATION`: held-out
+  clean episodes that set the thresholds (1% and 5% per step, 5% per episode);
 - ``detectors/<name>.npz`` — each fitted, calibrated detector;
 - ``none__<scenario>__<first seed>-<episodes>/`` — the clean evaluation episodes (the attack's own
   seeds): the negatives of every measure;
@@ -25,14 +25,10 @@ from typing import Any
 from attacks.methods import AttackSettings
 from attacks.runner import make_attack
 from defenses.detectors import Detector, EnvFacts, Stream, load_detector, make_detector
-from robustdrive import registry
+from robustdrive import registry, seeds
 from robustdrive.evaluation import EpisodeRecord, attack_metrics, bootstrap_mean, proportion
 from robustdrive.evaluation.detection import Scored, detection_metrics
 from robustdrive.io import atomic_write_text
-
-#: Seeds of the detectors' clean fitting episodes and of their held-out calibration episodes.
-FIT_SEED = 2_000_000
-CALIBRATION_SEED = 2_100_000
 
 
 def victim_root(root: Path, victim: str) -> Path:
@@ -78,7 +74,11 @@ def fit_detectors(
 ) -> dict[str, Detector]:
     """Each named detector fitted on clean episodes and calibrated on held-out ones (reused if on disk)."""
     base = victim_root(root, s.victim)
-    wanted = {"fit": [FIT_SEED, fit_episodes], "calibration": [CALIBRATION_SEED, calibration_episodes]}
+    fit_seed, held_seed = (
+        seeds.DETECTOR_FIT.at(0, fit_episodes),
+        seeds.DETECTOR_CALIBRATION.at(0, calibration_episodes),
+    )
+    wanted = {"fit": [fit_seed, fit_episodes], "calibration": [held_seed, calibration_episodes]}
     out: dict[str, Detector] = {}
     todo = []
     for name in names:
@@ -89,8 +89,8 @@ def fit_detectors(
             todo.append(name)
     if not todo:
         return out
-    fit_run = clean_settings(s, FIT_SEED, fit_episodes)
-    held_run = clean_settings(s, CALIBRATION_SEED, calibration_episodes)
+    fit_run = clean_settings(s, fit_seed, fit_episodes)
+    held_run = clean_settings(s, held_seed, calibration_episodes)
     fit = [Stream.of(r) for r in _runs_records(fit_run, base / "clean-fit", workers, None, progress)]
     held = [Stream.of(r) for r in _runs_records(held_run, base / "clean-calibrate", workers, None, progress)]
     facts = env_facts(s)

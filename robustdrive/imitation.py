@@ -30,6 +30,7 @@ from robustdrive.envs.observation import (
     read_approach,
 )
 from robustdrive.evaluation import episode_metrics, rollout
+from robustdrive.seeds import IMITATION, IMITATION_CHECK, IMITATION_ROUND_STRIDE
 from robustdrive.victims.sb3 import POLICIES, SB3Victim
 
 log = logging.getLogger(__name__)
@@ -60,7 +61,7 @@ class DaggerConfig:
     brake_weight: float = 1.0
     #: Episodes of the quick check after every round (seeds outside the evaluation range).
     check_episodes: int = 20
-    #: First seed of the imitation episodes (kept apart from evaluation seeds 0..99).
+    #: First seed of the imitation episodes (in :data:`robustdrive.seeds.IMITATION`).
     seed: int = 200_000
     #: Label with the privileged driver (sees every car) or with the same driver reading only the
     #: observation, whose actions are a function of what the clone sees and so can be imitated exactly.
@@ -163,6 +164,13 @@ def fit(
     return loss_value
 
 
+def _check_seed(config: DaggerConfig, k: int) -> int:
+    """The first seed of round ``k``'s quick check (placed in its range as the rollouts are in theirs)."""
+    return IMITATION_CHECK.at(
+        config.seed - IMITATION.start + k * IMITATION_ROUND_STRIDE, config.check_episodes
+    )
+
+
 def dagger(
     env: LeftTurnEnv,
     policy: Any,
@@ -170,6 +178,7 @@ def dagger(
     on_round: Callable[[dict[str, Any]], None] | None = None,
 ) -> DaggerResult:
     """Train ``policy`` (an SB3 PPO, SAC or TD3 policy on an extended observation) by DAgger in ``env``."""
+    IMITATION.at(config.seed - IMITATION.start, 1 + (config.rounds + 1) * config.episodes_per_round)
     rng = np.random.default_rng(config.seed)
     env.reset(seed=config.seed)  # starts SUMO so the expert can read the junction geometry
     expert = GapAcceptingDriver.for_env(
@@ -206,9 +215,7 @@ def dagger(
         last = k == config.rounds and config.final_gradient_steps
         steps = config.final_gradient_steps if last else config.gradient_steps
         loss = fit(policy, np.asarray(xs), np.asarray(ys), config, rng, steps)
-        check = episode_metrics(
-            rollout(env, student, config.check_episodes, seed=config.seed + 100_000 + k * 1000)
-        )
+        check = episode_metrics(rollout(env, student, config.check_episodes, seed=_check_seed(config, k)))
         row = {"round": k, "beta": beta, "samples": len(xs), "loss": loss,
                "SR": check["SR"].value, "CR": check["CR"].value, "AS": check["AS"].value}  # fmt: skip
         history.append(row)

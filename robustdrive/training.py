@@ -23,11 +23,7 @@ import io
 import json
 import logging
 import os
-import platform
-import shlex
 import shutil
-import subprocess
-import sys
 import tempfile
 import time
 from dataclasses import dataclass, field
@@ -38,10 +34,11 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import yaml
 
+from robustdrive import seeds
 from robustdrive.config import check_keys
 from robustdrive.evaluation import episode_metrics
 from robustdrive.evaluation.rollout import run_episode_vec
-from robustdrive.io import atomic_write_text
+from robustdrive.io import atomic_write, atomic_write_text, fsync_file, open_run, run_metadata
 
 if TYPE_CHECKING:  # stable-baselines3 pulls in torch: import it only when training
     from stable_baselines3.common.base_class import BaseAlgorithm
@@ -56,9 +53,6 @@ ALGOS = ("ppo", "sac", "td3", "fni")
 CHECKPOINT = "checkpoint.json"
 #: DAgger's labels in a run folder, for FNI's behaviour term (``bc_weight``).
 DEMONSTRATIONS = "demonstrations.npz"
-#: Seeds of the final clean evaluation (as in every report) and of the learning-curve checks.
-EVAL_SEED = 0
-CURVE_SEED = 100_000
 
 
 @dataclass(frozen=True)
@@ -130,41 +124,6 @@ def load_victim_config(algo: str, path: str | Path | None = None, **overrides: A
     data.update({k: v for k, v in overrides.items() if v is not None})
     data.setdefault("algo", algo)
     return VictimConfig.from_dict(data)
-
-
-def _git_revision() -> str:
-    try:
-        out = subprocess.run(
-            ["git", "rev-parse", "HEAD"],
-            capture_output=True,
-            text=True,
-            check=True,
-            cwd=Path(__file__).parent,
-        )
-        return out.stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
-
-
-def run_metadata() -> dict[str, Any]:
-    """Versions and revision that produced a run."""
-    import gymnasium
-    import stable_baselines3
-    import torch
-
-    from robustdrive import __version__
-    from robustdrive.envs import sumo
-
-    return {
-        "robustdrive": __version__,
-        "git_revision": _git_revision(),
-        "sumo": sumo.version(),
-        "stable_baselines3": stable_baselines3.__version__,
-        "torch": torch.__version__,
-        "gymnasium": gymnasium.__version__,
-        "python": platform.python_version(),
-        "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-    }
 
 
 def new_run_dir(root: Path, config: VictimConfig) -> Path:
@@ -242,10 +201,7 @@ def train_victim(
     ``callback`` is an extra SB3 callback (beside the learning curve and the checkpoints). Ctrl-C saves a
     checkpoint and raises :class:`TrainingInterrupted`.
     """
-    run = new_run_dir(root, config)
-    atomic_write_text(run / "config.yaml", yaml.safe_dump(dataclasses.asdict(config), sort_keys=False))
-    atomic_write_text(run / "command.txt", (command or shlex.join(sys.argv)) + "\n")
-    atomic_write_text(run / "meta.json", json.dumps(run_metadata(), indent=2))
+    run = open_run(new_run_dir(root, config), dataclasses.asdict(config), command)
     return _train(config, run, None, callback)
 
 
@@ -256,8 +212,7 @@ def resume_victim(run: Path, command: str | None = None, callback: BaseCallback 
     """
     config, state = _resumable(run)
     log.info("resuming %s at step %d of %d", run, state["timesteps"], config.timesteps)
-    lines = (run / "command.txt").read_text() if (run / "command.txt").is_file() else ""
-    atomic_write_text(run / "command.txt", lines + (command or shlex.join(sys.argv)) + "\n")
+    open_run(run, dataclasses.asdict(config), command)
     meta_path = run / "meta.json"
     meta = json.loads(meta_path.read_text()) if meta_path.is_file() else {}
     meta.setdefault("resumed", []).append({"from_timesteps": state["timesteps"], **run_metadata()})
@@ -296,7 +251,8 @@ def _train(config: VictimConfig, run: Path, state: dict[str, Any] | None, callba
 
     torch.set_num_threads(1)
     start = state["timesteps"] if state else 0
-    env = make_vec_env(config.env, 1, seed=config.seed + start, env_kwargs={"scenario": config.scenario})
+    train_seed = seeds.VICTIM_TRAINING.at(config.seed + start)
+    env = make_vec_env(config.env, 1, seed=train_seed, env_kwargs={"scenario": config.scenario})
     eval_env = subprocess_env(config.env, config.scenario)
     curve_path = run / "curve.csv"
     rows: list[dict[str, float]] = list(state["curve"]) if state else []
@@ -310,7 +266,7 @@ def _train(config: VictimConfig, run: Path, state: dict[str, Any] | None, callba
             return True
 
         def _point(self) -> None:
-            recs = evaluate_vec(self.model, eval_env, config.curve_episodes, CURVE_SEED)
+            recs = evaluate_vec(self.model, eval_env, config.curve_episodes, seeds.CURVE.start)
             m = episode_metrics(recs)
             row = {"timesteps": self.num_timesteps, "SR": m["SR"].value, "CR": m["CR"].value,
                    "AS": m["AS"].value, "AR": m["AR"].value, "episodes": len(recs)}  # fmt: skip
@@ -380,6 +336,8 @@ def _train(config: VictimConfig, run: Path, state: dict[str, Any] | None, callba
                 load_replay_buffer(getattr(model, "replay_buffer"), buffer_file)  # noqa: B009
             _reload_demonstrations(model, run)
             model.set_random_seed(config.seed + start)
+        # SB3 seeds the env with the model's seed; the episodes are drawn from the training range instead.
+        env.seed(train_seed)
         t0, before = time.perf_counter(), float(state["train_seconds"]) if state else 0.0
 
         def save() -> None:
@@ -396,10 +354,10 @@ def _train(config: VictimConfig, run: Path, state: dict[str, Any] | None, callba
                 model.learn(total_timesteps=remaining, callback=hooks, tb_log_name=config.algo.upper(),
                             reset_num_timesteps=state is None)  # fmt: skip
             train_seconds = before + time.perf_counter() - t0
-            _save_model(model, run / "model.zip")
+            atomic_write(run / "model.zip", model.save)
             save()
             t_eval = time.perf_counter()
-            records = evaluate_vec(model, eval_env, config.eval_episodes, EVAL_SEED)
+            records = evaluate_vec(model, eval_env, config.eval_episodes, seeds.EVALUATION.start)
         except KeyboardInterrupt:
             checkpoints.rewind()
             save()
@@ -410,7 +368,7 @@ def _train(config: VictimConfig, run: Path, state: dict[str, Any] | None, callba
     metrics = episode_metrics(records)
     result = {
         "episodes": len(records),
-        "seeds": [EVAL_SEED, EVAL_SEED + len(records) - 1],
+        "seeds": [seeds.EVALUATION.start, seeds.EVALUATION.start + len(records) - 1],
         "scenario": config.scenario,
         "env": config.env,
         "metrics": {k: v.to_dict() for k, v in metrics.items()},
@@ -480,24 +438,6 @@ def _close_quietly(vec_env: Any) -> None:
         log.debug("evaluation workers were already gone")
 
 
-def _save_model(model: BaseAlgorithm, path: Path) -> None:
-    """``model.save`` into a temporary file beside ``path``, then renamed over it."""
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".zip", dir=path.parent)
-    os.close(fd)
-    try:
-        model.save(tmp)
-        _fsync(Path(tmp))
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
-def _fsync(path: Path) -> None:
-    with path.open("rb") as fh:
-        os.fsync(fh.fileno())
-
-
 def save_checkpoint(
     run: Path, model: BaseAlgorithm, curve: list[dict[str, float]], train_seconds: float
 ) -> None:
@@ -516,7 +456,7 @@ def save_checkpoint(
         if buffer is not None:
             save_replay_buffer(buffer, tmp / "replay_buffer.npz")
         for item in tmp.iterdir():
-            _fsync(item)
+            fsync_file(item)
         if final.exists():
             shutil.rmtree(final)  # left by a save interrupted before the pointer named it
         os.replace(tmp, final)

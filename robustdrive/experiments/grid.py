@@ -17,9 +17,10 @@ An experiment file (``configs/experiments/*.yaml``)::
     detect: {detectors: [physics, mahalanobis]}          # optional: ``detected:NAME`` metrics
 
 Replicate ``k`` trains its adversary with seed ``k`` and evaluates on the episode seeds
-``k * SEED_STRIDE ..``: replicates differ in both the adversary and the traffic they are tested on, and
-every method of one replicate meets the same traffic (paired comparisons). Replicate 0 is exactly what
-``robustdrive attack`` runs by default.
+``k * REPLICATE_STRIDE ..`` (:mod:`robustdrive.seeds`): replicates differ in both the adversary and the
+traffic they are tested on, and every method of one replicate meets the same traffic (paired
+comparisons). Replicate 0 is exactly what ``robustdrive attack`` runs by default. At most
+``MAX_REPLICATES`` replicates fit in the evaluation seeds.
 """
 
 from __future__ import annotations
@@ -34,9 +35,7 @@ import yaml
 
 from robustdrive.config import check_keys
 from robustdrive.io import stable_hash
-
-#: Replicate k evaluates on episode seeds k * SEED_STRIDE .. (blocks of up to 10,000 episodes never overlap).
-SEED_STRIDE = 10_000
+from robustdrive.seeds import MAX_REPLICATES, replicate_block
 
 #: Bump when the meaning of a cell's result changes (invalidates every cache key).
 CACHE_VERSION = 1
@@ -111,8 +110,8 @@ class Experiment:
             if axis not in axes:
                 raise ValueError(f"{where}: report axis {axis!r} is not one of the axes {sorted(axes)}")
         seeds = data.get("seeds", 1)
-        if not isinstance(seeds, int) or seeds < 1:
-            raise ValueError(f"{where}: 'seeds' must be a positive integer, got {seeds!r}")
+        if not isinstance(seeds, int) or not 1 <= seeds <= MAX_REPLICATES:
+            raise ValueError(f"{where}: 'seeds' must be an integer in 1..{MAX_REPLICATES}, got {seeds!r}")
         if "name" not in data:
             raise ValueError(f"{where}: an experiment needs a 'name'")
         return cls(
@@ -184,7 +183,9 @@ def expand(exp: Experiment, seeds: int | None = None) -> list[Cell]:
             settings.setdefault("seed", 0)
             settings.setdefault("eval_seed", 0)
             settings["seed"] += replicate
-            settings["eval_seed"] += replicate * SEED_STRIDE
+            settings["eval_seed"] = replicate_block(
+                replicate, settings["eval_seed"], settings.get("episodes", 100)
+            )
             cell = Cell(labels=labels, replicate=replicate, settings=settings)
             cells.setdefault(cell.key, cell)
     return list(cells.values())

@@ -31,7 +31,7 @@ import yaml
 
 from robustdrive import registry
 from robustdrive.experiments.grid import Cell, DetectSpec, Experiment, cache_key, expand
-from robustdrive.io import atomic_write_text
+from robustdrive.io import atomic_write_text, open_run
 
 log = logging.getLogger(__name__)
 
@@ -209,11 +209,7 @@ def _label(cell: Cell) -> str:
 
 def write_grid(exp: Experiment, cells: Sequence[Cell], out: Path, seeds: int, adversaries: Path) -> None:
     """``grid.json`` and ``experiment.yaml``; a folder holding another experiment is refused."""
-    grid_path = out / "grid.json"
-    if grid_path.is_file():
-        old = json.loads(grid_path.read_text())
-        if old.get("name") != exp.name:
-            raise ValueError(f"{out} holds experiment {old.get('name')!r}; pass another --out or delete it")
+    open_run(out, _as_dict(exp, seeds), config_name="experiment.yaml", identity=("name",))
     grid = {
         "name": exp.name,
         "seeds": seeds,
@@ -229,9 +225,7 @@ def write_grid(exp: Experiment, cells: Sequence[Cell], out: Path, seeds: int, ad
             for c in cells
         ],
     }
-    out.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(out / "experiment.yaml", yaml.safe_dump(_as_dict(exp, seeds), sort_keys=False))
-    atomic_write_text(grid_path, json.dumps(grid, indent=1))
+    atomic_write_text(out / "grid.json", json.dumps(grid, indent=1))
 
 
 def _as_dict(exp: Experiment, seeds: int) -> dict[str, Any]:

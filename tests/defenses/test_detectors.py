@@ -12,10 +12,11 @@ import pytest
 
 from attacks.methods import AttackSettings
 from attacks.runner import run_attack
-from defenses.detect import CALIBRATION_SEED, FIT_SEED, env_facts
+from defenses.detect import env_facts
 from defenses.detectors import Detector, Dynamics, Physics, Stream, load_detector, make_detector
 from robustdrive.envs.observation import bounds
 from robustdrive.evaluation import EpisodeRecord
+from robustdrive.seeds import DETECTOR_CALIBRATION, DETECTOR_FIT
 
 NAMES = ("dynamics", "mahalanobis", "physics")
 BASE = AttackSettings(attack="none", victim="zoo:ppo-paper", env="robustdrive/LeftTurn-v0")
@@ -37,8 +38,8 @@ def fitted(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     the FPR bounds below are what 40 calibration episodes can promise, not a loose tolerance.
     """
     tmp = tmp_path_factory.mktemp("clean")
-    fit = _clean(tmp, "fit", FIT_SEED, 20)
-    calibration = _clean(tmp, "calibrate", CALIBRATION_SEED, 40)
+    fit = _clean(tmp, "fit", DETECTOR_FIT.start, 20)
+    calibration = _clean(tmp, "calibrate", DETECTOR_CALIBRATION.start, 40)
     held_out = _clean(tmp, "held-out", 0, 40)
     facts = env_facts(BASE)
     detectors: dict[str, Detector] = {}

@@ -11,8 +11,8 @@ import yaml
 
 from attacks.methods import AttackSettings
 from robustdrive.experiments import Experiment, cache_key, expand
-from robustdrive.experiments.grid import SEED_STRIDE
 from robustdrive.experiments.runner import plan, resolve
+from robustdrive.seeds import REPLICATE_STRIDE
 
 CONFIGS = Path(__file__).parents[2] / "configs" / "experiments"
 
@@ -48,7 +48,8 @@ def test_expansion_is_the_product_of_axes_times_replicates() -> None:
         if c.replicate == 1 and c.labels == {"victim": "SAC", "method": "Ours", "budget": "3"}
     )
     assert first.settings == {"episodes": 3, "timesteps": 64, "victim": "zoo:sac-paper", "attack": "sparse",
-                              "pg": "fgsm", "budget": 3, "seed": 1, "eval_seed": SEED_STRIDE}  # fmt: skip
+                              "pg": "fgsm", "budget": 3, "seed": 1,
+                              "eval_seed": REPLICATE_STRIDE}  # fmt: skip
     assert len(expand(_exp(), seeds=1)) == 8
 
 
@@ -103,7 +104,7 @@ def test_cells_that_differ_only_in_evaluation_share_the_adversary() -> None:
         ({"name": "x", "axes": {"victim": []}}, "non-empty list"),
         ({"name": "x", "axis": {}}, "unknown"),
         ({"name": "x", "axes": {"a": [1]}, "report": {"rows": ["b"]}}, "report axis 'b'"),
-        ({"name": "x", "seeds": 0}, "positive integer"),
+        ({"name": "x", "seeds": 0}, "an integer in 1..10"),
         ({"axes": {"a": [1]}}, "needs a 'name'"),
     ],
 )
