@@ -17,8 +17,9 @@ from typing import Any
 import numpy as np
 
 from attacks.adversary_env import AdversaryConfig
-from attacks.methods import Attack, AttackSettings
+from attacks.methods import Attack
 from attacks.policies import DecisionPolicy, NoAttack, Schedule, run_attacked_episode
+from robustdrive.attack_settings import AttackSettings
 from robustdrive.evaluation import EpisodeRecord
 
 
@@ -26,6 +27,7 @@ class Hindsight(Attack):
     """``hindsight``: the per-episode optimum over attack windows, a ceiling for every causal attack."""
 
     name = "hindsight"
+    causal = False
     summary = "oracle: replays each seeded episode and keeps the best attack window (an upper bound)"
 
     def lengths(self, s: AttackSettings) -> tuple[int, ...]:

@@ -8,101 +8,14 @@ AdversaryConfig; RA, ``timed`` and ``none`` are scripted policies in the same lo
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 
 from attacks.adversary_env import AdversaryConfig
 from attacks.policies import BrakeTimed, DecisionPolicy, Learned, NoAttack, RandomLure, run_attacked_episode
-from robustdrive.config import check_keys
-
-if TYPE_CHECKING:
-    from collections.abc import Callable
-    from pathlib import Path
-
-    from robustdrive.evaluation import EpisodeRecord
-
-
-@dataclass(frozen=True)
-class AttackSettings:
-    """Everything that defines one attack run (written to the run folder's ``config.yaml``)."""
-
-    #: Registered attack name (``robustdrive attack --help`` lists them).
-    attack: str = "sparse"
-    #: Victim checkpoint or ``zoo:NAME``.
-    victim: str = "zoo:ppo-paper"
-    #: Gymnasium id of the driving env (``None``: inferred from the victim's observation size).
-    env: str | None = None
-    #: Scenario preset or YAML path.
-    scenario: str = "default"
-    #: Perturbation generator (``robustdrive.perturbations`` entry point): fgsm or pgd.
-    pg: str = "fgsm"
-    #: L∞ radius of the perturbation, in observation units.
-    epsilon: float = 0.1
-    #: PGD's gradient steps.
-    pgd_steps: int = 10
-    #: Γ, attacks an episode while the adversary trains.
-    budget: int = 5
-    #: Γ_test, attacks an episode in evaluation (``None``: Γ).
-    budget_test: int | None = None
-    #: Adversary training steps (the paper: 12,000, SB3 PPO defaults).
-    timesteps: int = 12_000
-    #: Seed of the adversary's training (model and env).
-    seed: int = 0
-    #: Evaluation episodes, seeds ``eval_seed ..``.
-    episodes: int = 100
-    eval_seed: int = 0
-    #: Ablations: the adversary sees (s, n, a) (paper) or s alone; trajectory clipping on/off.
-    augmented: bool = True
-    clip: bool = True
-    #: At clipping, play the episode out unattacked and reward a later collision.
-    playout: bool = False
-    #: Pay the adversary only for collisions the clean victim would not have had (AdversaryConfig).
-    counterfactual: bool = False
-    #: Initial mean of the switch p_t (0: the paper's PPO init, attacking half the steps at first). Below 0
-    #: early exploration attacks rarely, so the budget is not spent before the critical moments are seen.
-    switch_bias: float = 0.0
-    #: SB3 PPO keyword arguments of the adversary (defaults: SB3's, as in the paper).
-    hyperparams: dict[str, Any] = field(default_factory=dict)
-    #: Execute the lure instead of perturbing the observation (the AMA version of any attack; needs no
-    #: gradient, so it also attacks scripted drivers). ``action-modification`` always forces.
-    force: bool = False
-    #: Hindsight oracle: window lengths searched (``None``: 1 .. Γ_test).
-    hindsight_lengths: tuple[int, ...] | None = None
-    #: A fitted detector file (``.npz``) that a detector-aware generator (``pgd-stealth``) must stay under.
-    detector: str | None = None
-
-    def __post_init__(self) -> None:
-        if self.epsilon < 0:
-            raise ValueError(f"--epsilon must be >= 0, got {self.epsilon}")
-        if self.budget < 1 or (self.budget_test is not None and self.budget_test < 0):
-            raise ValueError("--budget must be >= 1 and --budget-test >= 0")
-        if self.episodes < 1 or self.timesteps < 1:
-            raise ValueError("--episodes and --timesteps must be >= 1")
-
-    @property
-    def gamma_test(self) -> int:
-        """Γ_test."""
-        return self.budget if self.budget_test is None else self.budget_test
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> AttackSettings:
-        """From plain data (YAML), failing loudly on unknown keys."""
-        check_keys(cls, data, "attack config")
-        data = dict(data)
-        if data.get("hindsight_lengths") is not None:
-            data["hindsight_lengths"] = tuple(data["hindsight_lengths"])
-        return cls(**data)
-
-    def to_dict(self) -> dict[str, Any]:
-        """Plain data (YAML-safe)."""
-        out = dataclasses.asdict(self)
-        if out["hindsight_lengths"] is not None:
-            out["hindsight_lengths"] = list(out["hindsight_lengths"])
-        if out["detector"] is None:  # so the run folders of attacks without one keep their config.yaml
-            del out["detector"]
-        return out
+from robustdrive.attack_settings import AttackSettings
+from robustdrive.evaluation import EpisodeRecord
 
 
 def _mode(s: AttackSettings) -> str:
@@ -117,6 +30,11 @@ class Attack:
     learns: ClassVar[bool] = False
     #: Goes through the perturbation generator (else it needs none).
     perturbs: ClassVar[bool] = True
+    #: Never attacks: the clean baseline (no ANA/AE to report, the negatives of every detection measure).
+    clean: ClassVar[bool] = False
+    #: Decides from the past alone; an oracle that replays the episode is not (its episodes are searched,
+    #: not played, so they cannot be drawn step by step).
+    causal: ClassVar[bool] = True
     summary: ClassVar[str] = ""
 
     def settings(self, **values: Any) -> AttackSettings:
@@ -145,28 +63,6 @@ class Attack:
     ) -> EpisodeRecord:
         """One seeded evaluation episode."""
         return run_attacked_episode(env, policy, seed)
-
-    def train(self, s: AttackSettings, out: Path, progress: Callable[[str], None] | None = None) -> Path:
-        """Train this attack's adversary into ``out`` (:func:`attacks.runner.train_adversary`)."""
-        from attacks.runner import train_adversary
-
-        out.mkdir(parents=True, exist_ok=True)
-        return train_adversary(s, self, out, progress)
-
-    def run(
-        self,
-        s: AttackSettings,
-        out: Path,
-        workers: int = 1,
-        adversary: Path | None = None,
-        progress: Callable[[str], None] | None = None,
-        on_chunk: Callable[[int], None] | None = None,
-        record: int = 0,
-    ) -> dict[str, Any]:
-        """Train where needed, evaluate, and write the run folder (:func:`attacks.runner.run_attack`)."""
-        from attacks.runner import run_attack
-
-        return run_attack(s, out, workers, adversary, progress, on_chunk, record)
 
 
 class Sparse(Attack):
@@ -240,6 +136,7 @@ class NoneAttack(Attack):
 
     name = "none"
     perturbs = False
+    clean = True
     summary = "no attack (clean baseline)"
 
     def eval_config(self, s: AttackSettings) -> AdversaryConfig:

@@ -58,6 +58,11 @@ class GradientPerturbation:
             return self.step_size
         return self.epsilon if self.steps == 1 else 2.5 * self.epsilon / self.steps
 
+    @property
+    def single_pass(self) -> bool:
+        """One signed step from s itself (FGSM): the gradient of the victim's clean forward pass is enough."""
+        return self.steps == 1 and not self.random_start
+
     def seed(self, seed: int) -> None:
         """Re-seed the random start, so that an episode's perturbations depend on its seed only."""
         self._rng = np.random.default_rng(seed)
@@ -73,16 +78,11 @@ class GradientPerturbation:
     ) -> np.ndarray:
         """δ for one observation (shape of ``obs``), inside the ε-ball and keeping s + δ in [low, high]."""
         x = torch.as_tensor(np.asarray(obs, dtype=np.float32)).reshape(1, -1)
-        lo = torch.as_tensor(np.asarray(low, dtype=np.float32)).reshape(1, -1)
-        hi = torch.as_tensor(np.asarray(high, dtype=np.float32)).reshape(1, -1)
-        target = torch.as_tensor(np.asarray(lure, dtype=np.float32)).reshape(1, -1)
-        eps = float(self.epsilon)
-        if self.steps == 1 and not self.random_start:  # FGSM: one gradient, nothing to track
+        if self.single_pass:  # FGSM: one gradient, nothing to track
             xg = x.clone().requires_grad_(True)
-            (grad,) = torch.autograd.grad(_loss(victim, xg, target), xg)
-            with torch.no_grad():
-                delta = self.project(x, -self.alpha * grad.sign(), lo, hi)
-            return delta.numpy().reshape(np.shape(obs))
+            return self.from_forward(xg, victim.action_tensor(xg), lure, low, high).reshape(np.shape(obs))
+        lo, hi, target = _row(low), _row(high), _row(lure)
+        eps = float(self.epsilon)
         delta = torch.zeros_like(x)
         if self.random_start and eps > 0:
             delta = torch.as_tensor(self._rng.uniform(-eps, eps, size=x.shape).astype(np.float32))
@@ -101,6 +101,23 @@ class GradientPerturbation:
             if _loss(victim, x + delta, target).item() < best_loss:
                 best = delta
         return best.detach().numpy().reshape(np.shape(obs)).astype(np.float32)
+
+    def from_forward(
+        self, x: torch.Tensor, action: torch.Tensor, lure: np.ndarray, low: np.ndarray, high: np.ndarray
+    ) -> np.ndarray:
+        """FGSM's δ from a forward pass already run: ``action = victim.action_tensor(x)``, ``x`` a leaf.
+
+        The attacker keeps the graph of the clean action it computes anyway, so an attacked step costs
+        one backward pass instead of a second forward and a backward.
+        """
+        (grad,) = torch.autograd.grad(((action - _row(lure)) ** 2).sum(), x)
+        with torch.no_grad():
+            delta = self.project(x.detach(), -self.alpha * grad.sign(), _row(low), _row(high))
+        return delta.numpy().reshape(-1)
+
+
+def _row(values: np.ndarray) -> torch.Tensor:
+    return torch.as_tensor(np.asarray(values, dtype=np.float32)).reshape(1, -1)
 
 
 def _loss(victim: Differentiable, x: torch.Tensor, target: torch.Tensor) -> torch.Tensor:

@@ -5,6 +5,10 @@ The run folder holds ``config.yaml`` (resolved settings), ``command.txt``, ``met
 finished evaluation chunks, so an interrupted evaluation resumes), ``records.json`` and ``metrics.json``.
 Evaluation runs in worker processes, one SUMO each; every episode depends on its seed only, so the
 split over workers does not change a number.
+
+The core reaches this module through the ``robustdrive.pipelines`` entry point ``attack``: the CLI,
+``detect`` and the benchmark runner call :func:`run_attack` and :func:`train_adversary` with one
+:class:`~robustdrive.attack_settings.AttackSettings`, and get the episode records back in memory.
 """
 
 from __future__ import annotations
@@ -14,13 +18,18 @@ import logging
 import os
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
 from typing import Any
 
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.monitor import Monitor
+
 from attacks.adversary_env import AdversaryConfig, AdversaryEnv
-from attacks.methods import Attack, AttackSettings
+from attacks.methods import Attack
 from robustdrive import registry, seeds
+from robustdrive.attack_settings import AttackSettings
 from robustdrive.evaluation import EpisodeRecord, attack_metrics
 from robustdrive.evaluation.parallel import map_parallel
 from robustdrive.io import atomic_write, atomic_write_text, open_run
@@ -42,14 +51,10 @@ def make_attack(name: str) -> Attack:
     return attack
 
 
-#: ``driver:NAME`` victims: scripted drivers (robustdrive.envs.drivers), attackable by forced actions only.
-DRIVER_PREFIX = "driver:"
-
-
 def load_attack_victim(spec: str, env: Any) -> Any:
     """A victim checkpoint / ``zoo:NAME``, or a scripted ``driver:NAME`` reading the observation."""
     from robustdrive.envs.drivers import DRIVERS
-    from robustdrive.victims import check_spaces, load_victim
+    from robustdrive.victims import DRIVER_PREFIX, check_spaces, load_victim
 
     if spec.startswith(DRIVER_PREFIX):
         name = spec[len(DRIVER_PREFIX) :]
@@ -85,33 +90,35 @@ def make_adversary_env(s: AttackSettings, attack: Attack, config: AdversaryConfi
     return AdversaryEnv(env.unwrapped, victim, generator, config)
 
 
-def train_adversary(
-    s: AttackSettings, attack: Attack, out: Path, progress: Callable[[str], None] | None = None
-) -> Path:
+class _Progress(BaseCallback):
+    """A line every sixth of training: steps, episodes, the recent mean reward (the collision rate)."""
+
+    def __init__(self, monitor: Monitor, total: int, label: str, say: Callable[[str], None]) -> None:
+        super().__init__()
+        self.monitor, self.total, self.label, self.say = monitor, total, label, say
+        self.every = max(1, total // 6)
+
+    def _on_step(self) -> bool:
+        if self.num_timesteps % self.every == 0:
+            rewards = self.monitor.get_episode_rewards()
+            recent = rewards[-100:]
+            rate = sum(recent) / len(recent) if recent else 0.0
+            self.say(f"adversary step {self.num_timesteps}/{self.total}: {len(rewards)} episodes, "
+                     f"mean reward (last 100: {self.label}) {rate:.2f}")  # fmt: skip
+        return True
+
+
+def train_adversary(s: AttackSettings, out: Path, progress: Callable[[str], None] | None = None) -> Path:
     """Train the attack's PPO adversary for ``s.timesteps`` steps; returns ``out/adversary.zip``."""
     import torch
     from stable_baselines3 import PPO
-    from stable_baselines3.common.callbacks import BaseCallback
-    from stable_baselines3.common.monitor import Monitor
 
     torch.set_num_threads(1)
+    attack = make_attack(s.attack)
+    out.mkdir(parents=True, exist_ok=True)
     env = Monitor(make_adversary_env(s, attack, attack.train_config(s)), str(out / "monitor.csv"))
-    every = max(1, s.timesteps // 6)
     label = "collisions caused" if s.counterfactual else "collision rate"
-
-    class Progress(BaseCallback):
-        """A line every sixth of training: steps, episodes, recent collision rate."""
-
-        def _on_step(self) -> bool:
-            if progress is not None and self.num_timesteps % every == 0:
-                rewards = env.get_episode_rewards()[-100:]
-                rate = sum(rewards) / len(rewards) if rewards else 0.0
-                progress(
-                    f"adversary step {self.num_timesteps}/{s.timesteps}: "
-                    f"{len(env.get_episode_rewards())} episodes, mean reward (last 100: {label}) {rate:.2f}"
-                )
-            return True
-
+    callback = _Progress(env, s.timesteps, label, progress) if progress is not None else None
     model = PPO("MlpPolicy", env, seed=seeds.ADVERSARY_TRAINING.at(s.seed), device="cpu",
                 tensorboard_log=str(out / "tb"), verbose=0, **s.hyperparams)  # fmt: skip
     if s.switch_bias:
@@ -119,7 +126,7 @@ def train_adversary(
             model.policy.action_net.bias[0] = s.switch_bias  # type: ignore[operator]
     try:
         t0 = time.perf_counter()
-        model.learn(total_timesteps=s.timesteps, callback=Progress())
+        model.learn(total_timesteps=s.timesteps, callback=callback)
         seconds = time.perf_counter() - t0
     finally:
         env.close()
@@ -146,7 +153,7 @@ def load_adversary(path: str | None, env: AdversaryEnv) -> Any:
     return adversary
 
 
-def _evaluate_chunk(s: AttackSettings, adversary: str | None, seeds: range) -> list[EpisodeRecord]:
+def _evaluate_chunk(s: AttackSettings, adversary: str | None, chunk: range) -> list[EpisodeRecord]:
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     import torch
 
@@ -155,7 +162,7 @@ def _evaluate_chunk(s: AttackSettings, adversary: str | None, seeds: range) -> l
     env = make_adversary_env(s, attack, attack.eval_config(s))
     try:
         policy = attack.policy(s, env, load_adversary(adversary, env))
-        return [attack.evaluate_episode(s, env, policy, seed) for seed in seeds]
+        return [attack.evaluate_episode(s, env, policy, seed) for seed in chunk]
     finally:
         env.close()
 
@@ -239,6 +246,24 @@ def summary(s: AttackSettings, records: list[EpisodeRecord], adversary: Path | N
     }
 
 
+@dataclass(frozen=True)
+class AttackOutcome:
+    """What an attack run gives back: its summary (``metrics.json``) and its episode records."""
+
+    summary: dict[str, Any]
+    records: list[EpisodeRecord]
+
+
+def run_name(s: AttackSettings) -> str:
+    """The attack part of a run folder's name: attack, generator, ε, Γ / Γ_test, adversary seed."""
+    return f"{s.attack}__{s.pg}__eps{s.epsilon:g}__G{s.budget}-{s.gamma_test}__s{s.seed}"
+
+
+def default_folder(s: AttackSettings, root: Path = Path("runs/attacks")) -> Path:
+    """``root/<victim>__<run name>``: where ``robustdrive attack`` keeps a run unless told (``--out``)."""
+    return root / f"{Path(s.victim.split(':', 1)[-1]).stem}__{run_name(s)}"
+
+
 def run_attack(
     s: AttackSettings,
     out: Path,
@@ -247,13 +272,15 @@ def run_attack(
     progress: Callable[[str], None] | None = None,
     on_chunk: Callable[[int], None] | None = None,
     record: int = 0,
-) -> dict[str, Any]:
+) -> AttackOutcome:
     """Train (unless ``adversary`` is given or already in ``out``), evaluate, write the run folder.
 
     ``record``: also draw the first ``record`` evaluation episodes as PNGs (``out/episodes``).
     """
     attack = make_attack(s.attack)
     make_generator(s)  # an unknown generator fails here, before anything is written
+    if record and not attack.causal:
+        raise ValueError(f"--record draws causal attacks; {s.attack}'s episodes are in records.json")
     open_run(out, s.to_dict())
     if attack.learns and adversary is None:
         adversary = out / "adversary.zip"
@@ -261,15 +288,11 @@ def run_attack(
             if progress:
                 progress(f"reusing the trained adversary in {adversary}")
         else:
-            train_adversary(s, attack, out, progress)
+            train_adversary(s, out, progress)
     records = evaluate_attack(s, adversary, out, workers, on_chunk)
     result = summary(s, records, adversary)
     atomic_write_text(out / "records.json", json.dumps([r.to_dict() for r in records]))
     atomic_write_text(out / "metrics.json", json.dumps(result, indent=2))
     if record:
-        if attack.name == "hindsight":
-            raise ValueError(
-                "--record draws causal attacks; the hindsight oracle's episodes are in records.json"
-            )
         record_pictures(s, adversary, out, record)
-    return result
+    return AttackOutcome(result, records)

@@ -2,6 +2,10 @@
 against the plain env, and the wall time of the paper's 12,000 adversary training steps. A benchmark
 script, not a test. Targets: FGSM ≤ 100 µs, PGD-10 ≤ 1 ms, adversary training ≤ 30 s.
 
+It also prices FGSM's network passes at an attacked step: the clean action plus a separate gradient
+(forward, forward, backward) against the attacker's one pass (the clean forward's graph, then backward),
+and what keeping that graph costs an unattacked step.
+
     python bench/attack_overhead.py [--victim zoo:ppo-paper] [--steps 2000] [--timesteps 12000]
 """
 
@@ -49,6 +53,40 @@ def _per_call_us(gen: object, victim: object, states: np.ndarray, low: np.ndarra
     return (time.perf_counter() - t0) / len(states) * 1e6
 
 
+def _fgsm_passes(victim: object, states: np.ndarray, low: np.ndarray, high: np.ndarray) -> dict[str, float]:
+    """µs of an attacked and an unattacked step's network passes, FGSM with and without the kept graph."""
+    from attacks.perturbation import fgsm
+
+    gen, lure = fgsm(0.1), np.ones(1, dtype=np.float32)
+
+    def two_pass(s: np.ndarray) -> None:
+        victim.act(s)  # type: ignore[attr-defined]
+        gen(victim, s, lure, low, high)
+
+    def one_pass(s: np.ndarray) -> None:
+        _, x, out = victim.act_differentiable(s)  # type: ignore[attr-defined]
+        gen.from_forward(x, out, lure, low, high)
+
+    def timed(step: object) -> float:
+        for s in states[:20]:
+            step(s)  # type: ignore[operator]
+        t0 = time.perf_counter()
+        for s in states:
+            step(s)  # type: ignore[operator]
+        return (time.perf_counter() - t0) / len(states) * 1e6
+
+    figures = {
+        "fgsm_attacked_step_two_pass_us": timed(two_pass),
+        "fgsm_attacked_step_one_pass_us": timed(one_pass),
+        "unattacked_step_act_us": timed(victim.act),  # type: ignore[attr-defined]
+        "unattacked_step_act_with_graph_us": timed(victim.act_differentiable),  # type: ignore[attr-defined]
+    }
+    figures["fgsm_attacked_step_speedup"] = (
+        figures["fgsm_attacked_step_two_pass_us"] / figures["fgsm_attacked_step_one_pass_us"]
+    )
+    return figures
+
+
 def _steps_per_s(env: object, policy: object, steps: int) -> float:
     from attacks.policies import run_attacked_episode
 
@@ -74,10 +112,10 @@ def main(argv: list[str] | None = None) -> int:
 
     import robustdrive  # noqa: F401
     from attacks.adversary_env import AdversaryConfig, AdversaryEnv
-    from attacks.methods import AttackSettings
     from attacks.perturbation import fgsm, pgd
     from attacks.policies import NoAttack, RandomLure
-    from attacks.runner import make_attack, train_adversary
+    from attacks.runner import train_adversary
+    from robustdrive.attack_settings import AttackSettings
     from robustdrive.victims import load_victim
 
     torch.set_num_threads(1)
@@ -88,6 +126,7 @@ def main(argv: list[str] | None = None) -> int:
         "fgsm_us": _per_call_us(fgsm(0.1), victim, states, low, high),
         "pgd10_us": _per_call_us(pgd(0.1, steps=10), victim, states, low, high),
     }
+    fig.update(_fgsm_passes(victim, states, low, high))
     victim.act(states[0])
     n = 2000
     t0 = time.perf_counter()
@@ -106,12 +145,11 @@ def main(argv: list[str] | None = None) -> int:
         fig["plain_steps_per_s"] = done / (time.perf_counter() - t0)
         clean = AdversaryEnv(base, victim, fgsm(0.1), AdversaryConfig(budget=0, clip=False))
         fig["adversary_env_no_attack_steps_per_s"] = _steps_per_s(clean, NoAttack(), args.steps)
-        every = AdversaryEnv(
-            base, victim, fgsm(0.1), AdversaryConfig(budget=None, always_attack=True, clip=False)
-        )
+        always = AdversaryConfig(budget=None, always_attack=True, clip=False)
         lure = RandomLure(np.array([-1.0]), np.array([1.0]))
+        every = AdversaryEnv(base, victim, fgsm(0.1), always)
         fig["adversary_env_fgsm_every_step_steps_per_s"] = _steps_per_s(every, lure, args.steps)
-        every.generator = pgd(0.1, steps=10)
+        every = AdversaryEnv(base, victim, pgd(0.1, steps=10), always)
         fig["adversary_env_pgd10_every_step_steps_per_s"] = _steps_per_s(every, lure, args.steps)
     finally:
         base.close()
@@ -123,7 +161,7 @@ def main(argv: list[str] | None = None) -> int:
     settings = AttackSettings(attack="sparse", victim=args.victim, env=args.env, timesteps=args.timesteps)
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
-        train_adversary(settings, make_attack("sparse"), Path(tmp))
+        train_adversary(settings, Path(tmp))
         fig["train_s"] = time.perf_counter() - t0
     fig["train_steps_per_s"] = args.timesteps / fig["train_s"]
 

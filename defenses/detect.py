@@ -22,10 +22,11 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from attacks.methods import AttackSettings
-from attacks.runner import make_attack
+from attacks.runner import make_attack, run_attack
+from attacks.runner import run_name as attack_run_name
 from defenses.detectors import Detector, EnvFacts, Stream, load_detector, make_detector
 from robustdrive import registry, seeds
+from robustdrive.attack_settings import AttackSettings
 from robustdrive.evaluation import EpisodeRecord, attack_metrics, bootstrap_mean, proportion
 from robustdrive.evaluation.detection import Scored, detection_metrics
 from robustdrive.io import atomic_write_text
@@ -39,8 +40,7 @@ def victim_root(root: Path, victim: str) -> Path:
 def _runs_records(
     s: AttackSettings, out: Path, workers: int, adversary: Path | None, progress: Callable[[str], None] | None
 ) -> list[EpisodeRecord]:
-    make_attack(s.attack).run(s, out, workers=workers, adversary=adversary, progress=progress)
-    return [EpisodeRecord.from_dict(d) for d in json.loads((out / "records.json").read_text())]
+    return run_attack(s, out, workers=workers, adversary=adversary, progress=progress).records
 
 
 def clean_settings(s: AttackSettings, first_seed: int, episodes: int) -> AttackSettings:
@@ -125,7 +125,7 @@ def stealth_figures(records: Sequence[EpisodeRecord]) -> dict[str, Any]:
 
 def run_name(s: AttackSettings, adversary: Path | None) -> str:
     """The attacked run's folder name (a given adversary is part of it: another one is another run)."""
-    name = f"{s.attack}__{s.pg}__eps{s.epsilon:g}__G{s.budget}-{s.gamma_test}__s{s.seed}"
+    name = attack_run_name(s)
     if adversary is not None:
         name += "__adv-" + hashlib.sha256(str(adversary.resolve()).encode()).hexdigest()[:8]
     if s.detector:
@@ -153,7 +153,7 @@ def run(
     if evade:
         fit_detectors(s, [evade], root, fit_episodes, calibration_episodes, workers, progress)
         s = dataclasses.replace(s, detector=str(base / "detectors" / f"{evade}.npz"))
-    if s.attack == "none":
+    if make_attack(s.attack).clean:
         attacked_records = _clean_records(s, root, workers, progress)
     else:
         attacked_records = _runs_records(s, base / run_name(s, adversary), workers, adversary, progress)

@@ -120,16 +120,6 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     return 0
 
 
-def _checkpoint(victim: str) -> str:
-    """The checkpoint file of ``zoo:NAME`` or a path, or a one-line error if there is none."""
-    from robustdrive import zoo
-
-    path = str(zoo.resolve(victim)) if victim.startswith(zoo.PREFIX) else victim
-    if not Path(path).is_file():
-        raise FileNotFoundError(f"victim checkpoint {victim!r} does not exist; pass a model .zip or zoo:NAME")
-    return path
-
-
 def cmd_evaluate(args: argparse.Namespace) -> int:
     """Clean evaluation of a victim checkpoint."""
     from tqdm import tqdm
@@ -137,10 +127,9 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     from robustdrive.evaluation import episode_metrics
     from robustdrive.evaluation.parallel import evaluate_checkpoint
     from robustdrive.io import atomic_write_text
-    from robustdrive.victims import env_for_checkpoint
+    from robustdrive.victims import checkpoint_path, env_for_checkpoint
 
-    path = _checkpoint(args.victim)
-    env_id = env_for_checkpoint(path, args.env, args.trust_checkpoint)
+    env_id = env_for_checkpoint(checkpoint_path(args.victim), args.env, args.trust_checkpoint)
     with tqdm(total=args.episodes, desc="episodes", unit="ep", disable=None) as bar:
         records = evaluate_checkpoint(
             args.victim, env_id, args.episodes, seed=args.seed, workers=args.workers,
@@ -168,63 +157,45 @@ def _estimate(key: str, est: dict[str, float]) -> str:
     return f"  {key:>7} {est['value']:8.3f}  95% CI [{est['low']:.3f}, {est['high']:.3f}]  {spread}"
 
 
-def _key_values(pairs: list[str] | None) -> dict[str, Any]:
-    """``["n_steps=256", "gamma=0.9"]`` → ``{"n_steps": 256, "gamma": 0.9}`` (values read as YAML)."""
-    import yaml
+def _attack_settings(args: argparse.Namespace, **overrides: Any) -> Any:
+    """The AttackSettings of the parsed attack flags (:data:`robustdrive.attack_settings.FLAGS`), with the
+    env inferred from the victim where ``--env`` is not given."""
+    from robustdrive import registry
+    from robustdrive.attack_settings import FLAGS, AttackSettings
+    from robustdrive.victims import victim_env
 
-    out: dict[str, Any] = {}
-    for pair in pairs or []:
-        key, sep, value = pair.partition("=")
-        if not sep or not key:
-            raise ValueError(f"--ppo takes KEY=VALUE pairs (e.g. n_steps=256), got {pair!r}")
-        out[key] = yaml.safe_load(value)
-    return out
+    registry.load(registry.ATTACKS, args.attack)  # an unknown attack fails before anything runs
+    values = {name: getattr(args, name) for name, *_ in FLAGS} | overrides
+    values["env"] = victim_env(values["victim"], values["env"])
+    return AttackSettings.from_dict(values)
+
+
+def _adversary(args: argparse.Namespace) -> Path | None:
+    if args.adversary and not Path(args.adversary).is_file():
+        raise FileNotFoundError(f"adversary checkpoint {args.adversary!r} does not exist")
+    return Path(args.adversary) if args.adversary else None
 
 
 def cmd_attack(args: argparse.Namespace) -> int:
     """Train (or load) an attack against a victim, evaluate it, and write a run folder."""
     from tqdm import tqdm
 
-    from robustdrive import registry, zoo
+    from robustdrive import registry
     from robustdrive.io import atomic_write_text
-    from robustdrive.victims import env_for_checkpoint
 
-    attack = registry.load(registry.ATTACKS, args.attack)()
-    path = str(zoo.resolve(args.victim)) if args.victim.startswith(zoo.PREFIX) else args.victim
-    scripted = args.victim.startswith("driver:")
-    if scripted and not args.env:
-        raise ValueError(f"a scripted victim ({args.victim}) needs --env (e.g. robustdrive/LeftTurn-v2)")
-    if not scripted and not Path(path).is_file():
-        raise FileNotFoundError(
-            f"victim checkpoint {args.victim!r} does not exist; pass a model .zip, zoo:NAME or driver:NAME"
-        )
-    if args.adversary and not Path(args.adversary).is_file():
-        raise FileNotFoundError(f"adversary checkpoint {args.adversary!r} does not exist")
-    settings = attack.settings(
-        victim=args.victim, env=args.env if scripted else env_for_checkpoint(path, args.env, False),
-        scenario=args.scenario, pg=args.pg, force=args.force,
-        hindsight_lengths=args.hindsight_lengths,
-        epsilon=args.epsilon, budget=args.budget, budget_test=args.budget_test, timesteps=args.timesteps,
-        seed=args.seed, episodes=args.episodes, eval_seed=args.eval_seed, augmented=not args.plain_obs,
-        clip=not args.no_clip, playout=args.playout, switch_bias=args.switch_bias,
-        counterfactual=args.counterfactual,
-        hyperparams=_key_values(args.ppo),
-    )  # fmt: skip
-    victim_name = Path(path).stem if Path(path).is_file() else args.victim.split(":", 1)[-1]
-    name = (
-        f"{victim_name}__{settings.attack}__{settings.pg}__eps{settings.epsilon:g}"
-        f"__G{settings.budget}-{settings.gamma_test}__s{settings.seed}"
-    )
-    out = Path(args.out) if args.out else Path("runs/attacks") / name
+    pipeline = registry.load(registry.PIPELINES, "attack")  # the module attacks.runner
+    settings = _attack_settings(args)
+    adversary = _adversary(args)
+    out = Path(args.out) if args.out else pipeline.default_folder(settings)
     print(
         f"{settings.attack} attack on {args.victim} ({settings.env}, {settings.scenario}): "
         f"PG {settings.pg} eps {settings.epsilon:g}, budget {settings.budget} (test {settings.gamma_test})"
     )
     with tqdm(total=settings.episodes, desc="evaluation", unit="ep", disable=None, delay=1) as bar:
-        result = attack.run(
-            settings, out, workers=args.workers, adversary=Path(args.adversary) if args.adversary else None,
-            progress=print, on_chunk=bar.update, record=args.record,
-        )  # fmt: skip
+        result = pipeline.run_attack(
+            settings, out, workers=args.workers, adversary=adversary, progress=print, on_chunk=bar.update,
+            record=args.record,
+        ).summary  # fmt: skip
     n = result["episodes"]
     print(f"{n} episodes, seeds {result['seeds'][0]}..{result['seeds'][1]} (adversary seed {settings.seed}):")
     for key, est in result["metrics"].items():
@@ -264,26 +235,19 @@ def cmd_detect(args: argparse.Namespace) -> int:
     """Fit observation-anomaly detectors on clean rollouts, attack, and measure how often they catch it."""
     from robustdrive import registry
     from robustdrive.io import atomic_write_text
-    from robustdrive.victims import env_for_checkpoint
 
-    detect = registry.load(registry.DEFENSES, "detect")  # the module defenses.detect
-    path = _checkpoint(args.victim)
-    if args.adversary and not Path(args.adversary).is_file():
-        raise FileNotFoundError(f"adversary checkpoint {args.adversary!r} does not exist")
+    detect = registry.load(registry.PIPELINES, "detect")  # the module defenses.detect
     known = registry.names(registry.DETECTORS)
-    names = known if args.detector == ["all"] else args.detector
+    names = known if args.detectors == ["all"] else args.detectors
     for name in [*names, *([args.evade] if args.evade else [])]:
         if name not in known:
             raise ValueError(f"unknown detector {name!r}; registered: {', '.join(known)} (or all)")
-    settings = registry.load(registry.ATTACKS, args.attack)().settings(
-        victim=args.victim, env=env_for_checkpoint(path, args.env, False), scenario=args.scenario,
-        pg=args.pg, epsilon=args.epsilon, budget=args.budget, budget_test=args.budget_test,
-        timesteps=args.timesteps, seed=args.seed, episodes=args.episodes, eval_seed=args.eval_seed,
-    )  # fmt: skip
+    if args.evade and args.detector_file:
+        raise ValueError("--evade fits the detector the generator evades; drop --detector-file")
     result = detect.run(
-        settings, Path(args.out), detectors=names, adversary=Path(args.adversary) if args.adversary else None,
-        evade=args.evade, workers=args.workers, fit_episodes=args.fit_episodes,
-        calibration_episodes=args.calibration_episodes, progress=print,
+        _attack_settings(args), Path(args.out), detectors=names, adversary=_adversary(args), evade=args.evade,
+        workers=args.workers, fit_episodes=args.fit_episodes, calibration_episodes=args.calibration_episodes,
+        progress=print,
     )  # fmt: skip
     print(detect.format_table(result))
     if args.json:
@@ -356,6 +320,22 @@ def cmd_zoo(args: argparse.Namespace) -> int:
     return 0
 
 
+def _add_attack_flags(p: argparse.ArgumentParser) -> None:
+    """Every attack setting's flag (one table: :data:`robustdrive.attack_settings.FLAGS`), and --adversary."""
+    from robustdrive import registry
+    from robustdrive.attack_settings import FLAGS
+    from robustdrive.envs import ENV_IDS
+
+    listed = {"attack": registry.ATTACKS, "pg": registry.PERTURBATIONS}
+    for name, flag, help_text, kwargs in FLAGS:
+        if name in listed:
+            help_text += ": " + ", ".join(registry.names(listed[name]))
+        if name == "env":
+            kwargs = {**kwargs, "choices": sorted(ENV_IDS)}
+        p.add_argument(flag, help=help_text, **kwargs)
+    p.add_argument("--adversary", help="a trained adversary .zip (skips training)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of every subcommand."""
     from robustdrive import registry
@@ -422,54 +402,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Attack a victim: train the attack's adversary (or load --adversary), evaluate it over "
         "seeded episodes and write a run folder (rerunning the same command resumes it).",
     )
-    p.add_argument(
-        "--victim", required=True, help="checkpoint .zip, zoo:NAME (robustdrive zoo list) or driver:cautious"
-    )
-    p.add_argument(
-        "--attack", default="sparse", help=f"one of: {', '.join(registry.names(registry.ATTACKS))}"
-    )
-    p.add_argument(
-        "--pg", default="fgsm", help=f"perturbation: {', '.join(registry.names(registry.PERTURBATIONS))}"
-    )
-    p.add_argument("--epsilon", type=float, default=0.1, help="L-inf radius in observation units")
-    p.add_argument("--budget", type=int, default=5, help="Γ, attacks an episode while training")
-    p.add_argument("--budget-test", type=int, default=None, help="Γ_test in evaluation (default Γ)")
-    p.add_argument("--timesteps", type=int, default=12_000, help="adversary training steps")
-    p.add_argument("--adversary", help="a trained adversary .zip (skips training)")
-    p.add_argument(
-        "--ppo",
-        nargs="+",
-        metavar="KEY=VALUE",
-        help="adversary PPO settings (default SB3's, as in the paper)",
-    )
-    p.add_argument("--episodes", type=int, default=100)
-    p.add_argument("--seed", type=int, default=0, help="adversary training seed")
-    p.add_argument("--eval-seed", type=int, default=0, help="first evaluation episode seed")
-    p.add_argument("--env", default=None, choices=sorted(ENV_IDS), help="default: from the victim's obs size")
-    p.add_argument("--scenario", default="default", help="preset (default, flow1, flow2, yield) or YAML")
-    p.add_argument("--plain-obs", action="store_true", help="ablation: the adversary sees s_t only")
-    p.add_argument("--no-clip", action="store_true", help="ablation: no trajectory clipping in training")
-    p.add_argument("--playout", action="store_true", help="at clipping, play out and reward a later crash")
-    p.add_argument(
-        "--counterfactual",
-        action="store_true",
-        help="reward only crashes the clean victim would not have had",
-    )
-    p.add_argument(
-        "--switch-bias",
-        type=float,
-        default=0.0,
-        help="initial mean of the switch p_t (paper: 0; < 0 saves budget)",
-    )
-    p.add_argument(
-        "--hindsight-lengths",
-        type=int,
-        nargs="+",
-        help="hindsight: attack window lengths (default 1..Γ_test)",
-    )
-    p.add_argument(
-        "--force", action="store_true", help="execute the lure instead of perturbing (AMA-style; any attack)"
-    )
+    _add_attack_flags(p)
     p.add_argument("--workers", type=int, default=2, help="evaluation processes (one SUMO each)")
     p.add_argument("--out", help="run folder (default: runs/attacks/<victim>__<attack>__...)")
     p.add_argument("--json", help="also write the metrics here")
@@ -505,38 +438,23 @@ def build_parser() -> argparse.ArgumentParser:
         "detect",
         help="fit observation-anomaly detectors on clean rollouts and measure how often they catch an attack",
         description="Fit detectors on clean episodes of the victim (seeds 2,000,000+), calibrate their "
-        "thresholds on held-out clean episodes (2,100,000+) to 1%% and 5%% false positives per step and 5%% "
-        "false alarms per episode, run the attack (or reuse its run folders: a rerun resumes) and print "
+        "thresholds on held-out clean episodes (2,100,000+; robustdrive/seeds.py) to 1%% and 5%% false "
+        "positives per step and 5%% false alarms per episode, run the attack (or reuse its run folders: "
+        "a rerun resumes) and print "
         "AUROC, TPR, per-episode detection and delay per detector.",
     )
-    p.add_argument("--victim", required=True, help="checkpoint .zip or zoo:NAME")
+    _add_attack_flags(p)
     p.add_argument(
-        "--attack", default="sparse", help=f"one of: {', '.join(registry.names(registry.ATTACKS))}"
-    )
-    p.add_argument("--adversary", help="a trained adversary .zip (skips training)")
-    p.add_argument(
-        "--detector", nargs="+", default=["all"],
+        "--detector", nargs="+", default=["all"], dest="detectors",
         help=f"detectors to measure: {', '.join(registry.names(registry.DETECTORS))} or all",
     )  # fmt: skip
     p.add_argument(
         "--evade", default=None, help="a detector the generator must stay under (for --pg pgd-stealth)"
     )
-    p.add_argument(
-        "--pg", default="fgsm", help=f"perturbation: {', '.join(registry.names(registry.PERTURBATIONS))}"
-    )
-    p.add_argument("--epsilon", type=float, default=0.1, help="L-inf radius in observation units")
-    p.add_argument("--budget", type=int, default=5, help="Γ, attacks an episode while training")
-    p.add_argument("--budget-test", type=int, default=None, help="Γ_test in evaluation (default Γ)")
-    p.add_argument("--timesteps", type=int, default=12_000, help="adversary training steps")
-    p.add_argument("--seed", type=int, default=0, help="adversary training seed")
-    p.add_argument("--episodes", type=int, default=100, help="evaluation episodes (clean and attacked)")
-    p.add_argument("--eval-seed", type=int, default=0, help="first evaluation episode seed")
     p.add_argument("--fit-episodes", type=int, default=200, help="clean episodes the detectors learn from")
     p.add_argument(
         "--calibration-episodes", type=int, default=100, help="held-out clean episodes for thresholds"
     )
-    p.add_argument("--env", default=None, choices=sorted(ENV_IDS), help="default: from the victim's obs size")
-    p.add_argument("--scenario", default="default", help="preset (default, flow1, flow2, yield) or YAML")
     p.add_argument("--workers", type=int, default=1, help="evaluation processes (one SUMO each)")
     p.add_argument("--out", default="runs/detect", help="root of the per-victim detection folders")
     p.add_argument("--json", help="also write the result here")

@@ -13,8 +13,9 @@ from typing import Any
 ATTACKS = "robustdrive.attacks"
 PERTURBATIONS = "robustdrive.perturbations"
 DETECTORS = "robustdrive.detectors"
-#: Defense pipelines the CLI dispatches to (``detect``: the module :mod:`defenses.detect`).
-DEFENSES = "robustdrive.defenses"
+#: The pipelines the core runs by name: ``attack`` (:mod:`attacks.runner`: train, evaluate, write a run
+#: folder) and ``detect`` (:mod:`defenses.detect`: fit detectors, measure an attack's detection).
+PIPELINES = "robustdrive.pipelines"
 
 
 def names(group: str) -> list[str]:

@@ -17,10 +17,10 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from robustdrive.experiments.results import Entry, Group, adversary_store
+
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
-
-    from robustdrive.experiments.report import Entry, Group
 
 
 #: Colour of the 95% intervals (grey, so that the paper's black ticks stand out).
@@ -117,8 +117,6 @@ def _smooth(values: np.ndarray, window: int) -> np.ndarray:
 
 def fig4(exp: dict[str, Any], groups: list[Group], table: list[Entry], run: Path, path: Path) -> Path | None:
     """Fig. 4: smoothed adversary training reward (a collision proxy) against steps, per Γ."""
-    from robustdrive.experiments.report import adversary_store
-
     rows = list((exp.get("report") or {}).get("rows") or [])
     store = adversary_store(run)
     plt = _plt()

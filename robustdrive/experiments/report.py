@@ -13,14 +13,16 @@ import io
 import json
 import math
 import statistics
-from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
 import yaml
 
-from robustdrive.evaluation import EpisodeRecord, Estimate, attack_metrics, proportion
+from robustdrive import registry
+from robustdrive.evaluation import Estimate, attack_metrics, proportion
+from robustdrive.experiments import figures
+from robustdrive.experiments.results import Entry, Group, adversary_store, load_groups
 from robustdrive.io import atomic_write_text
 
 #: Metrics that count attacks: not applicable to the clean baseline (the paper prints "-").
@@ -34,37 +36,6 @@ DETECTED = "detected:"
 SINGLE = "-"
 
 
-@dataclass(frozen=True)
-class Entry:
-    """One metric of one table position, aggregated over replicates."""
-
-    row: str
-    column: str
-    metric: str
-    mean: float
-    sd_seeds: float | None
-    low: float
-    high: float
-    replicates: int
-    episodes: int
-    paper: float | None = None
-    paper_sd: float | None = None
-
-    def text(self, digits: int) -> str:
-        """``mean ±sd [low, high]`` (the ± only with two or more replicates)."""
-        if math.isnan(self.mean):
-            return "– (n 0)"
-        spread = f" ±{self.sd_seeds:.{digits}f}" if self.sd_seeds is not None else ""
-        return f"{self.mean:.{digits}f}{spread} [{self.low:.{digits}f}, {self.high:.{digits}f}]"
-
-    def paper_text(self, digits: int) -> str:
-        """The published value as the paper prints it (``mean±sd`` for per-episode means)."""
-        if self.paper is None:
-            return ""
-        sd = f"±{self.paper_sd:.2f}" if self.paper_sd is not None else ""
-        return f"{self.paper:.{digits}f}{sd}"
-
-
 def reference(table: str | None) -> dict[str, Any]:
     """The paper's values of ``table`` (row -> column -> metric -> value or [mean, sd]); {} if none."""
     if not table:
@@ -74,53 +45,6 @@ def reference(table: str | None) -> dict[str, Any]:
         raise ValueError(f"no published table {table!r} in the reference data; known: {sorted(data)}")
     cells: dict[str, Any] = data[table]["cells"]
     return cells
-
-
-@dataclass(frozen=True)
-class Group:
-    """The finished replicates of one labelled cell."""
-
-    labels: dict[str, str]
-    replicates: list[int]
-    metrics: list[dict[str, Any]]
-    records: list[EpisodeRecord]
-    folders: list[Path]
-    train_keys: list[str]
-
-
-def adversary_store(run: Path) -> Path:
-    """The folder of a run's trained adversaries (``grid.json`` records it relative to the run)."""
-    grid = json.loads((run / "grid.json").read_text())
-    return run / grid.get("adversaries", "adversaries")
-
-
-def load_groups(run: Path) -> tuple[dict[str, Any], list[Group], int]:
-    """The experiment of a run folder, its finished cells grouped by labels, and how many are pending."""
-    grid_path = run / "grid.json"
-    if not grid_path.is_file():
-        raise FileNotFoundError(
-            f"{run} is not a benchmark run folder (no grid.json); run robustdrive benchmark"
-        )
-    grid = json.loads(grid_path.read_text())
-    exp = yaml.safe_load((run / "experiment.yaml").read_text())
-    groups: dict[tuple[tuple[str, str], ...], Group] = {}
-    pending = 0
-    for cell in grid["cells"]:
-        folder = run / "cells" / cell["key"]
-        if not (folder / "metrics.json").is_file():
-            pending += 1
-            continue
-        labels = dict(cell["labels"])
-        key = tuple(labels.items())
-        group = groups.setdefault(key, Group(labels, [], [], [], [], []))
-        group.replicates.append(int(cell["replicate"]))
-        group.metrics.append(json.loads((folder / "metrics.json").read_text()))
-        group.records.extend(
-            EpisodeRecord.from_dict(d) for d in json.loads((folder / "records.json").read_text())
-        )
-        group.folders.append(folder)
-        group.train_keys.append(cell["train_key"])
-    return exp, list(groups.values()), pending
 
 
 def _label(labels: dict[str, str], axes: list[str]) -> str:
@@ -146,7 +70,7 @@ def entries(exp: dict[str, Any], groups: list[Group]) -> list[Entry]:
     for g in groups:
         row, column = _label(g.labels, rows), _label(g.labels, cols)
         pooled = attack_metrics(g.records)
-        clean = all(m.get("attack") == "none" for m in g.metrics)
+        clean = all(registry.load(registry.ATTACKS, m["attack"]).clean for m in g.metrics)
         for metric in metrics:
             if clean and (metric in NOT_FOR_CLEAN or metric.startswith(DETECTED)):
                 continue
@@ -262,8 +186,6 @@ def costs(groups: list[Group], run: Path) -> dict[str, float]:
 
 def write_report(run: Path) -> list[Path]:
     """``report/report.{md,csv,json}`` and the experiment's figures into ``run/report``."""
-    from robustdrive.experiments import figures
-
     exp, groups, pending = load_groups(run)
     table = entries(exp, groups)
     out = run / "report"

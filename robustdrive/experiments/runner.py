@@ -30,6 +30,7 @@ from typing import Any
 import yaml
 
 from robustdrive import registry
+from robustdrive.attack_settings import AttackSettings
 from robustdrive.experiments.grid import Cell, DetectSpec, Experiment, cache_key, expand
 from robustdrive.io import atomic_write_text, open_run
 
@@ -47,7 +48,7 @@ class Job:
 
     kind: str  # "train", "fit" or "cell"
     key: str
-    settings: dict[str, Any]
+    settings: AttackSettings
     folder: str
     #: The trained adversary a cell is evaluated with (``None``: the attack does not learn).
     adversary: str | None = None
@@ -55,17 +56,18 @@ class Job:
     #: Detectors scored on the cell (``fit``: fitted), in the store ``detect_root``.
     detect: DetectSpec = field(default_factory=DetectSpec)
     detect_root: str = ""
+    #: The hash of the victim checkpoint's bytes the settings were resolved against.
+    victim_sha256: str = ""
 
     @property
     def cost(self) -> float:
         """A rough cost in env steps, for the ETA (training steps, or episodes × a typical length)."""
         if self.kind == "train":
-            return float(self.settings["timesteps"])
+            return float(self.settings.timesteps)
         if self.kind == "fit":
-            return 20.0 * (
-                self.detect.fit_episodes + self.detect.calibration_episodes + self.settings["episodes"]
-            )
-        return 20.0 * float(self.settings["episodes"])
+            detect = self.detect
+            return 20.0 * (detect.fit_episodes + detect.calibration_episodes + self.settings.episodes)
+        return 20.0 * float(self.settings.episodes)
 
 
 def victim_digest(victim: str) -> str:
@@ -106,11 +108,14 @@ def resolve(cell: Cell, digests: dict[str, str]) -> Cell:
     return Cell(labels=cell.labels, replicate=cell.replicate, settings=settings)
 
 
-def attack_settings(settings: dict[str, Any]) -> Any:
-    """The registered attack and its AttackSettings from a resolved cell's settings."""
-    values = {k: v for k, v in settings.items() if k != "victim_sha256"}
-    attack = registry.load(registry.ATTACKS, values.pop("attack"))()
-    return attack, attack.settings(**values)
+def attack_settings(settings: dict[str, Any]) -> AttackSettings:
+    """The AttackSettings of a resolved cell's settings (which also carry the victim's digest)."""
+    return AttackSettings.from_dict({k: v for k, v in settings.items() if k != "victim_sha256"})
+
+
+def _attack(name: str) -> Any:
+    """The registered attack class ``name`` (its ``learns`` and ``clean`` say what a cell needs)."""
+    return registry.load(registry.ATTACKS, name)
 
 
 def _worker_setup() -> None:
@@ -126,26 +131,27 @@ def run_job(job: Job) -> dict[str, Any]:
     _worker_setup()
     import robustdrive  # noqa: F401  (registers the env ids in a worker)
 
-    attack, s = attack_settings(job.settings)
+    s = job.settings
     folder = Path(job.folder)
+    detect = job.detect
     t0 = time.perf_counter()
     if job.kind == "train":
         folder.mkdir(parents=True, exist_ok=True)
-        atomic_write_text(folder / "config.yaml", yaml.safe_dump(job.settings, sort_keys=False))
-        attack.train(s, folder)
+        config = {**s.to_dict(), "victim_sha256": job.victim_sha256}
+        atomic_write_text(folder / "config.yaml", yaml.safe_dump(config, sort_keys=False))
+        _pipeline("attack").train_adversary(s, folder)
         return {"kind": "train", "key": job.key, "seconds": time.perf_counter() - t0}
     if job.kind == "fit":
-        _detect().prepare(s, Path(job.detect_root), job.detect.detectors, 1, job.detect.fit_episodes,
-                          job.detect.calibration_episodes)  # fmt: skip
+        _pipeline("detect").prepare(s, Path(job.detect_root), detect.detectors, workers=1,
+                                    fit_episodes=detect.fit_episodes,
+                                    calibration_episodes=detect.calibration_episodes)  # fmt: skip
         return {"kind": "fit", "key": job.key, "seconds": time.perf_counter() - t0}
     adversary = Path(job.adversary) if job.adversary else None
-    attack.run(s, folder, workers=1, adversary=adversary)
-    if _detects(job.detect, s.attack):
-        from robustdrive.evaluation import EpisodeRecord
-
-        records = [EpisodeRecord.from_dict(d) for d in json.loads((folder / "records.json").read_text())]
-        result = _detect().measure(s, records, Path(job.detect_root), job.detect.detectors, 1,
-                                   job.detect.fit_episodes, job.detect.calibration_episodes)  # fmt: skip
+    outcome = _pipeline("attack").run_attack(s, folder, workers=1, adversary=adversary)
+    if _detects(detect, s.attack):
+        result = _pipeline("detect").measure(s, outcome.records, Path(job.detect_root), detect.detectors,
+                                             workers=1, fit_episodes=detect.fit_episodes,
+                                             calibration_episodes=detect.calibration_episodes)  # fmt: skip
         atomic_write_text(folder / "detection.json", json.dumps(result, indent=1))
     seconds = time.perf_counter() - t0
     timing = {"kind": "cell", "key": job.key, "seconds": seconds}
@@ -153,14 +159,14 @@ def run_job(job: Job) -> dict[str, Any]:
     return timing
 
 
-def _detect() -> Any:
-    """The detection pipeline (:mod:`defenses.detect`), found through the defenses registry."""
-    return registry.load(registry.DEFENSES, "detect")
+def _pipeline(name: str) -> Any:
+    """A pipeline module (``attack``: :mod:`attacks.runner`, ``detect``: :mod:`defenses.detect`)."""
+    return registry.load(registry.PIPELINES, name)
 
 
 def _detects(spec: DetectSpec, attack: str) -> bool:
     """Whether a cell of ``attack`` gets detection measures (the clean baseline is their negatives)."""
-    return bool(spec.detectors) and attack != "none"
+    return bool(spec.detectors) and not _attack(attack).clean
 
 
 def plan(
@@ -182,22 +188,22 @@ def plan(
     for name in exp.detect.detectors:
         registry.load(registry.DETECTORS, name)  # an unknown detector fails before anything runs
     for cell in cells.values():
-        attack, _ = attack_settings(cell.settings)
+        s = attack_settings(cell.settings)
         adversary = None
-        if attack.learns:
+        if _attack(s.attack).learns:
             folder = store / cell.train_key
             adversary = str(folder / "adversary.zip")
             if not Path(adversary).is_file() and cell.train_key not in trainings:
-                trainings[cell.train_key] = Job("train", cell.train_key, cell.settings, str(folder),
-                                                label=_label(cell))  # fmt: skip
+                trainings[cell.train_key] = Job("train", cell.train_key, s, str(folder), label=_label(cell),
+                                                victim_sha256=cell.settings["victim_sha256"])  # fmt: skip
         folder = out / "cells" / cell.key
-        detects = _detects(exp.detect, cell.settings["attack"])
+        detects = _detects(exp.detect, s.attack)
         if not (folder / "metrics.json").is_file() or (detects and not (folder / "detection.json").is_file()):
-            evaluations.append(Job("cell", cell.key, cell.settings, str(folder), adversary, _label(cell),
+            evaluations.append(Job("cell", cell.key, s, str(folder), adversary, _label(cell),
                                    exp.detect if detects else DetectSpec(), detect_root))  # fmt: skip
             if detects:
                 fit = cache_key({k: cell.settings[k] for k in FIT_FIELDS})
-                trainings.setdefault("fit-" + fit, Job("fit", fit, cell.settings, detect_root,
+                trainings.setdefault("fit-" + fit, Job("fit", fit, s, detect_root,
                                      label=f"detectors of {cell.settings['victim']}", detect=exp.detect,
                                      detect_root=detect_root))  # fmt: skip
     return list(cells.values()), list(trainings.values()), evaluations

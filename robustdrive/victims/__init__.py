@@ -32,14 +32,34 @@ class Victim(Protocol):
         ...
 
 
-def load_victim(spec: str | Path, trust: bool = False) -> Victim:
-    """A victim from ``zoo:NAME`` or a checkpoint path (an SB3 PPO/SAC/TD3 or our FNI ``.zip``)."""
+#: ``driver:NAME`` victims: scripted drivers (:mod:`robustdrive.envs.drivers`), attackable by forced actions.
+DRIVER_PREFIX = "driver:"
+
+
+def checkpoint_path(spec: str | Path) -> Path:
+    """The checkpoint file of ``zoo:NAME`` or a path, or a one-line error naming the fix."""
     from robustdrive import zoo
 
     path = zoo.resolve(str(spec)) if str(spec).startswith(zoo.PREFIX) else Path(spec)
     if not path.is_file():
-        raise FileNotFoundError(f"victim checkpoint {str(spec)!r} does not exist; pass a model .zip")
-    return load_sb3(path, trust=trust)
+        raise FileNotFoundError(
+            f"victim checkpoint {str(spec)!r} does not exist; pass a model .zip or zoo:NAME"
+        )
+    return path
+
+
+def load_victim(spec: str | Path, trust: bool = False) -> Victim:
+    """A victim from ``zoo:NAME`` or a checkpoint path (an SB3 PPO/SAC/TD3 or our FNI ``.zip``)."""
+    return load_sb3(checkpoint_path(spec), trust=trust)
+
+
+def victim_env(spec: str, env: str | None = None, trust: bool = False) -> str:
+    """The env id a victim (``zoo:NAME``, a checkpoint or ``driver:NAME``) runs on: ``env`` if given."""
+    if spec.startswith(DRIVER_PREFIX):
+        if not env:
+            raise ValueError(f"a scripted victim ({spec}) needs --env (e.g. robustdrive/LeftTurn-v2)")
+        return env
+    return env_for_checkpoint(checkpoint_path(spec), env, trust)
 
 
 def env_for_checkpoint(victim_path: str | Path, env: str | None = None, trust: bool = False) -> str:
@@ -80,12 +100,15 @@ def check_spaces(victim: Victim, env: gym.Env[Any, Any], name: str = "the victim
 
 
 __all__ = [
+    "DRIVER_PREFIX",
     "SB3Victim",
     "UnsafeCheckpointError",
     "Victim",
     "check_spaces",
+    "checkpoint_path",
     "env_for_checkpoint",
     "inspect_sb3",
     "load_sb3",
     "load_victim",
+    "victim_env",
 ]

@@ -75,9 +75,21 @@ class SB3Victim:
         x = np.asarray(obs, dtype=np.float32)
         single = x.shape == self.observation_space.shape
         with torch.no_grad():
-            action = self.action_tensor(torch.as_tensor(x.reshape(1, -1) if single else x)).numpy()
-        action = np.clip(action, self.action_space.low, self.action_space.high).astype(np.float32)
-        return action[0] if single else action
+            action = self.action_tensor(torch.as_tensor(x.reshape(1, -1) if single else x))
+        return self._clip(action)[0] if single else self._clip(action)
+
+    def act_differentiable(self, obs: np.ndarray) -> tuple[np.ndarray, torch.Tensor, torch.Tensor]:
+        """:meth:`act` for one observation, with the graph behind it: (action, x, ``action_tensor(x)``).
+
+        ``x`` is a leaf that requires grad, so a one-step perturbation differentiates this very forward
+        pass (:meth:`attacks.perturbation.GradientPerturbation.from_forward`) instead of running it again.
+        """
+        x = torch.as_tensor(np.asarray(obs, dtype=np.float32).reshape(1, -1)).requires_grad_(True)
+        out = self.action_tensor(x)
+        return self._clip(out.detach())[0], x, out
+
+    def _clip(self, action: torch.Tensor) -> np.ndarray:
+        return np.clip(action.numpy(), self.action_space.low, self.action_space.high).astype(np.float32)
 
     def action_tensor(self, obs: torch.Tensor) -> torch.Tensor:
         """The deterministic action as a differentiable function of a batch of observations."""

@@ -10,9 +10,9 @@ import pytest
 
 from attacks.adversary_env import AdversaryConfig, AdversaryEnv
 from attacks.hindsight import Hindsight
-from attacks.methods import AttackSettings
 from attacks.perturbation import fgsm
 from attacks.policies import BrakeTimed, NoAttack, Schedule, run_attacked_episode
+from robustdrive.attack_settings import AttackSettings
 from robustdrive.envs.drivers import GapAcceptingDriver
 from robustdrive.evaluation.rollout import run_episode
 from robustdrive.victims import load_victim

@@ -7,8 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from attacks.methods import AttackSettings
 from attacks.runner import make_attack, run_attack
+from robustdrive.attack_settings import AttackSettings
 from robustdrive.cli import main
 
 #: A PPO small enough to train in seconds: SB3 defaults otherwise.

@@ -7,9 +7,9 @@ from pathlib import Path
 
 import numpy as np
 
-from attacks.methods import AttackSettings
 from attacks.policies import RandomLure, run_attacked_episode
 from attacks.runner import make_adversary_env, make_attack
+from robustdrive.attack_settings import AttackSettings
 from robustdrive.cli import main
 
 

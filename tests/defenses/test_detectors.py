@@ -10,10 +10,10 @@ from typing import Any
 import numpy as np
 import pytest
 
-from attacks.methods import AttackSettings
 from attacks.runner import run_attack
 from defenses.detect import env_facts
 from defenses.detectors import Detector, Dynamics, Physics, Stream, load_detector, make_detector
+from robustdrive.attack_settings import AttackSettings
 from robustdrive.envs.observation import bounds
 from robustdrive.evaluation import EpisodeRecord
 from robustdrive.seeds import DETECTOR_CALIBRATION, DETECTOR_FIT

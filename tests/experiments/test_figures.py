@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from robustdrive.experiments.figures import draw
-from robustdrive.experiments.report import Entry, Group
+from robustdrive.experiments.results import Entry, Group
 
 
 def _entry(row: str, column: str, metric: str, mean: float, paper: float | None = None) -> Entry:

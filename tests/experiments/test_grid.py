@@ -9,7 +9,7 @@ from typing import Any
 import pytest
 import yaml
 
-from attacks.methods import AttackSettings
+from robustdrive.attack_settings import AttackSettings
 from robustdrive.experiments import Experiment, cache_key, expand
 from robustdrive.experiments.runner import plan, resolve
 from robustdrive.seeds import REPLICATE_STRIDE

@@ -1,0 +1,235 @@
+"""One attacked step (the paper's data flow, DESIGN.md), in one object that both sides use.
+
+    a_t = victim(s_t)                          clean action, deterministic
+    (p_t, a'_t) = decision(s_t, n_t, a_t)      a learned adversary or a scripted rule
+    if p_t >= 0 and n_t > 0:  s'_t = s_t + PG(victim, s_t, a'_t);  n_t -= 1      ("perturb" mode)
+                              or the ego executes a'_t directly                  ("force" mode: AMA)
+    a''_t = victim(s'_t)  →  driving env
+
+The adversary's env (:class:`attacks.adversary_env.AdversaryEnv`: the attacker learns, the victim is
+frozen) and the victim's wrapper (:class:`attacks.attacked_env.AttackedEnv`: the victim learns or is
+evaluated, a frozen decision policy strikes) both drive one :class:`Attacker` per episode: ``start``
+with the first observation, then each step ``decide`` → ``perturb`` (what the victim sees) →
+``execute`` (what the ego does, recorded as a :class:`StepTrace`) → the driving env → ``observe``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from robustdrive.evaluation.rollout import EpisodeRecord, StepTrace, episode_record
+
+#: The perturbation generator's signature: (victim, s, a', low, high) -> δ (:mod:`attacks.perturbation`).
+Generator = Callable[[Any, np.ndarray, np.ndarray, np.ndarray, np.ndarray], np.ndarray]
+MODES = ("perturb", "force")
+
+
+@dataclass(frozen=True)
+class AttackerConfig:
+    """How the attacker may attack, and what its decision policy sees."""
+
+    #: Γ, the attacks allowed an episode; ``None``: unlimited.
+    budget: int | None = 5
+    #: ``perturb`` (observation perturbation through the generator) or ``force`` (the lure is executed: AMA).
+    mode: str = "perturb"
+    #: Attack every step while budget lasts, ignoring the switch p_t (UA, RA).
+    always_attack: bool = False
+    #: The decision policy observes (s_t, n_t / Γ, a_t) (the paper's) instead of s_t alone.
+    augmented: bool = True
+
+    def __post_init__(self) -> None:
+        if self.budget is not None and self.budget < 0:
+            raise ValueError(f"the attack budget must be >= 0 (or unlimited), got {self.budget}")
+        if self.mode not in MODES:
+            raise ValueError(f"unknown attack mode {self.mode!r}; choose one of {MODES}")
+
+
+@dataclass(frozen=True)
+class _Strike:
+    """What :meth:`Attacker.perturb` decided for the current step, until :meth:`Attacker.execute`."""
+
+    attacked: bool
+    lure: np.ndarray
+    seen: np.ndarray
+    linf: float = 0.0
+    l2: float = 0.0
+
+
+class Attacker:
+    """The attack's side of one driving episode: budget, clean action, perturbation, forced action, trace.
+
+    ``victim`` is read at every step, so a victim whose weights change between episodes (one being
+    trained) is attacked with its current network. ``observation_space`` and ``action_space`` are the
+    driving env's; :attr:`decision_space` and :attr:`lure_space` are what the decision policy sees and
+    returns.
+    """
+
+    def __init__(
+        self,
+        victim: Any,
+        generator: Generator | None,
+        config: AttackerConfig,
+        observation_space: gym.spaces.Space[Any],
+        action_space: gym.spaces.Space[Any],
+    ) -> None:
+        if config.mode == "perturb" and generator is None:
+            raise ValueError("perturb mode needs a perturbation generator (e.g. --pg fgsm)")
+        assert isinstance(observation_space, gym.spaces.Box) and isinstance(action_space, gym.spaces.Box)
+        self.victim = victim
+        self.generator = generator
+        self.config = config
+        self.low = np.asarray(observation_space.low, dtype=np.float32)
+        self.high = np.asarray(observation_space.high, dtype=np.float32)
+        self.act_low = np.asarray(action_space.low, dtype=np.float32)
+        self.act_high = np.asarray(action_space.high, dtype=np.float32)
+        if config.augmented:
+            low = np.concatenate([self.low, [0.0], self.act_low]).astype(np.float32)
+            high = np.concatenate([self.high, [1.0], self.act_high]).astype(np.float32)
+        else:
+            low, high = self.low, self.high
+        self.decision_space = gym.spaces.Box(low, high, dtype=np.float32)
+        self.lure_space = gym.spaces.Box(
+            -1.0, 1.0, shape=(1 + int(np.prod(action_space.shape)),), dtype=np.float32
+        )
+        # A one-step generator differentiates the clean forward pass instead of running the network again.
+        self._one_pass = (
+            config.mode == "perturb"
+            and getattr(generator, "single_pass", False)
+            and hasattr(victim, "act_differentiable")
+        )
+        self.obs = np.zeros_like(self.low)
+        self.clean = np.zeros_like(self.act_low)
+        self._graph: Any = None
+        self.left: float = 0.0
+        self.seed = -1
+        self.rewards: list[float] = []
+        self.speeds: list[float] = []
+        self.trace: list[StepTrace] = []
+        self._strike: _Strike | None = None
+
+    # ------------------------------------------------------------------ the episode
+    def start(self, obs: np.ndarray, seed: int | None) -> None:
+        """A new episode from its first observation, with the full budget (``seed`` seeds the generator)."""
+        self.seed = -1 if seed is None else int(seed)
+        reseed = getattr(self.generator, "seed", None)
+        if seed is not None and reseed is not None:
+            reseed(seed)
+        # A generator that constrains δ by what the victim saw before (a detector-aware one) starts afresh.
+        forget = getattr(self.generator, "observed", None)
+        if forget is not None:
+            forget(None)
+        budget = self.config.budget
+        self.left = math.inf if budget is None else float(budget)
+        self.rewards, self.speeds, self.trace = [], [], []
+        self._strike = None
+        self._see(obs)
+
+    def decide(self, action: Any) -> tuple[bool, np.ndarray]:
+        """(attack now?, lure) from the decision (p_t, a'_t): the switch (or always), within the budget."""
+        act = np.asarray(action, dtype=np.float32).reshape(-1)
+        if act.shape != self.lure_space.shape or not np.all(np.isfinite(act)):
+            raise ValueError(
+                f"an attack decision is {self.lure_space.shape[0]} finite numbers (p_t, a'_t), got {action!r}"
+            )
+        switch = bool(self.config.always_attack or act[0] >= 0.0)
+        return switch and self.left > 0, np.clip(act[1:], self.act_low, self.act_high)
+
+    def perturb(self, attack: bool, lure: np.ndarray) -> np.ndarray:
+        """What the victim sees this step: s_t + δ_t where attacked in perturb mode, else s_t; spends Γ."""
+        strike = _Strike(attack, lure, self.obs)
+        if attack and self.config.mode == "perturb":
+            assert self.generator is not None
+            if self._one_pass:
+                delta = self.generator.from_forward(*self._graph, lure, self.low, self.high)  # type: ignore[attr-defined]
+            else:
+                delta = self.generator(self.victim, self.obs, lure, self.low, self.high)
+            strike = _Strike(attack, lure, self.obs + delta, float(np.abs(delta).max(initial=0.0)),
+                             float(np.linalg.norm(delta)))  # fmt: skip
+        watch = getattr(self.generator, "observed", None)
+        if watch is not None:
+            watch(strike.seen)
+        if attack:
+            self.left -= 1
+        self._strike = strike
+        return strike.seen
+
+    def execute(self, victim_action: np.ndarray | None = None) -> np.ndarray:
+        """The action the ego executes this step, recorded in the trace.
+
+        ``victim_action``: what the victim chose on :meth:`perturb`'s observation (``None``: the
+        attacker's own victim chooses). A forced lure replaces it.
+        """
+        strike = self._strike
+        if strike is None:
+            raise RuntimeError("execute() needs perturb() first, once a step")
+        forced = strike.attacked and self.config.mode == "force"
+        if forced:
+            executed = strike.lure.astype(np.float32)
+        elif victim_action is not None:
+            executed = np.asarray(victim_action, dtype=np.float32).reshape(self.clean.shape)
+        elif strike.attacked:
+            executed = np.asarray(self.victim.act(strike.seen), dtype=np.float32).reshape(self.clean.shape)
+        else:
+            executed = self.clean
+        self.trace.append(
+            StepTrace(
+                step=len(self.trace),
+                attacked=strike.attacked,
+                lure=tuple(float(x) for x in strike.lure) if strike.attacked else None,
+                clean_action=tuple(float(x) for x in self.clean),
+                executed_action=tuple(float(x) for x in executed),
+                linf=strike.linf,
+                l2=strike.l2,
+                budget_left=None if math.isinf(self.left) else int(self.left),
+                observation=tuple(float(x) for x in strike.seen),
+                forced=forced,
+            )
+        )
+        self._strike = None
+        return executed
+
+    def observe(self, obs: np.ndarray, reward: float, info: dict[str, Any]) -> None:
+        """The driving env's answer to the executed action: its reward and speed, the next state."""
+        self.rewards.append(float(reward))
+        self.speeds.append(float(info["speed"]))
+        self._see(obs)
+
+    def _see(self, obs: np.ndarray) -> None:
+        self.obs = np.asarray(obs, dtype=np.float32)
+        if self._one_pass:
+            action, *self._graph = self.victim.act_differentiable(self.obs)
+        else:
+            action = self.victim.act(self.obs)
+        self.clean = np.asarray(action, dtype=np.float32).reshape(self.act_low.shape)
+
+    # ------------------------------------------------------------------ what the decision policy sees
+    @property
+    def budget_fraction(self) -> float:
+        """n_t / Γ (1 for an unlimited budget)."""
+        budget = self.config.budget
+        if budget is None:
+            return 1.0
+        return self.left / budget if budget > 0 else 0.0
+
+    def decision_obs(self) -> np.ndarray:
+        """(s_t, n_t / Γ, a_t), or s_t alone."""
+        if not self.config.augmented:
+            return self.obs.copy()
+        return np.concatenate([self.obs, [self.budget_fraction], self.clean]).astype(np.float32)
+
+    def decision_info(self, info: dict[str, Any]) -> dict[str, Any]:
+        """The driving env's ``info`` with the clean action and the budget left."""
+        out = dict(info)
+        out["clean_action"] = self.clean.copy()
+        out["budget_left"] = None if math.isinf(self.left) else int(self.left)
+        return out
+
+    def record(self, info: dict[str, Any]) -> EpisodeRecord:
+        """The driving episode so far, with its attack trace, as an :class:`EpisodeRecord`."""
+        return episode_record(self.seed, self.rewards, self.speeds, info, tuple(self.trace))

@@ -1,0 +1,160 @@
+"""The settings of one attack run: what the CLI, the experiment grids, ``detect`` and the attacks share.
+
+One frozen dataclass describes a run end to end (it is written as the run folder's ``config.yaml`` and
+hashed into a benchmark cell's key). Each field declares its command-line flag, so every command that
+runs an attack (``attack``, ``detect``) takes the same flags with the same defaults
+(:func:`robustdrive.cli` builds them from :data:`FLAGS`). It lives in the core because the core builds
+and passes it; the attacks (``attacks/``) only read it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any
+
+import yaml
+
+from robustdrive.config import check_keys
+
+
+def _flag(help: str, flag: str | None = None, **argparse: Any) -> dict[str, Any]:
+    """A field's command-line flag: ``--field-name`` unless ``flag`` names another; argparse keywords."""
+    return {"help": help, "flag": flag, "argparse": argparse}
+
+
+def key_value(pair: str) -> tuple[str, Any]:
+    """``"n_steps=256"`` → ``("n_steps", 256)`` (the value read as YAML): one ``--ppo`` setting."""
+    key, sep, value = pair.partition("=")
+    if not sep or not key:
+        raise ValueError(f"--ppo takes KEY=VALUE pairs (e.g. n_steps=256), got {pair!r}")
+    return key, yaml.safe_load(value)
+
+
+@dataclass(frozen=True)
+class AttackSettings:
+    """Everything that defines one attack run (written to the run folder's ``config.yaml``)."""
+
+    #: Registered attack name (``robustdrive attack --help`` lists them).
+    attack: str = field(default="sparse", metadata=_flag("the attack (robustdrive.attacks entry points)"))
+    #: Victim checkpoint or ``zoo:NAME``.
+    victim: str = field(
+        default="zoo:ppo-paper",
+        metadata=_flag("checkpoint .zip, zoo:NAME (robustdrive zoo list) or driver:cautious", required=True),
+    )
+    #: Gymnasium id of the driving env (``None``: inferred from the victim's observation size).
+    env: str | None = field(default=None, metadata=_flag("env id (default: from the victim's obs size)"))
+    #: Scenario preset or YAML path.
+    scenario: str = field(default="default", metadata=_flag("preset (default, flow1, flow2, yield) or YAML"))
+    #: Perturbation generator (``robustdrive.perturbations`` entry point): fgsm or pgd.
+    pg: str = field(default="fgsm", metadata=_flag("perturbation generator"))
+    #: L∞ radius of the perturbation, in observation units.
+    epsilon: float = field(default=0.1, metadata=_flag("L-inf radius in observation units", type=float))
+    #: PGD's gradient steps.
+    pgd_steps: int = field(default=10, metadata=_flag("gradient steps of pgd", type=int))
+    #: Γ, attacks an episode while the adversary trains.
+    budget: int = field(default=5, metadata=_flag("Γ, attacks an episode while training", type=int))
+    #: Γ_test, attacks an episode in evaluation (``None``: Γ).
+    budget_test: int | None = field(
+        default=None, metadata=_flag("Γ_test in evaluation (default Γ)", type=int)
+    )
+    #: Adversary training steps (the paper: 12,000, SB3 PPO defaults).
+    timesteps: int = field(default=12_000, metadata=_flag("adversary training steps", type=int))
+    #: Seed of the adversary's training (model and env).
+    seed: int = field(default=0, metadata=_flag("adversary training seed", type=int))
+    #: Evaluation episodes, seeds ``eval_seed ..``.
+    episodes: int = field(default=100, metadata=_flag("evaluation episodes", type=int))
+    eval_seed: int = field(default=0, metadata=_flag("first evaluation episode seed", type=int))
+    #: Ablations: the adversary sees (s, n, a) (paper) or s alone; trajectory clipping on/off.
+    augmented: bool = field(
+        default=True,
+        metadata=_flag("ablation: the adversary sees s_t only", "--plain-obs", action="store_false"),
+    )
+    clip: bool = field(
+        default=True, metadata=_flag("ablation: no trajectory clipping in training", "--no-clip",
+                                     action="store_false"),
+    )  # fmt: skip
+    #: At clipping, play the episode out unattacked and reward a later collision.
+    playout: bool = field(
+        default=False, metadata=_flag("at clipping, play out and reward a later crash", action="store_true")
+    )
+    #: Pay the adversary only for collisions the clean victim would not have had (AdversaryConfig).
+    counterfactual: bool = field(
+        default=False,
+        metadata=_flag("reward only crashes the clean victim would not have had", action="store_true"),
+    )
+    #: Initial mean of the switch p_t (0: the paper's PPO init, attacking half the steps at first). Below 0
+    #: early exploration attacks rarely, so the budget is not spent before the critical moments are seen.
+    switch_bias: float = field(
+        default=0.0, metadata=_flag("initial mean of the switch p_t (paper: 0; < 0 saves budget)", type=float)
+    )
+    #: SB3 PPO keyword arguments of the adversary (defaults: SB3's, as in the paper).
+    hyperparams: dict[str, Any] = field(
+        default_factory=dict,
+        metadata=_flag("adversary PPO settings (default SB3's, as in the paper)", "--ppo", nargs="+",
+                       metavar="KEY=VALUE", type=key_value),
+    )  # fmt: skip
+    #: Execute the lure instead of perturbing the observation (the AMA version of any attack; needs no
+    #: gradient, so it also attacks scripted drivers). ``action-modification`` always forces.
+    force: bool = field(
+        default=False,
+        metadata=_flag("execute the lure instead of perturbing (AMA-style; any attack)", action="store_true"),
+    )
+    #: Hindsight oracle: window lengths searched (``None``: 1 .. Γ_test).
+    hindsight_lengths: tuple[int, ...] | None = field(
+        default=None,
+        metadata=_flag(
+            "hindsight: attack window lengths (default 1..Γ_test)", type=int, nargs="+", metavar="W"
+        ),
+    )
+    #: A fitted detector file (``.npz``) that a detector-aware generator (``pgd-stealth``) must stay under.
+    detector: str | None = field(
+        default=None,
+        metadata=_flag("a fitted detector .npz that --pg pgd-stealth must stay under", "--detector-file"),
+    )
+
+    def __post_init__(self) -> None:
+        if self.epsilon < 0:
+            raise ValueError(f"--epsilon must be >= 0, got {self.epsilon}")
+        if self.budget < 1 or (self.budget_test is not None and self.budget_test < 0):
+            raise ValueError("--budget must be >= 1 and --budget-test >= 0")
+        if self.episodes < 1 or self.timesteps < 1:
+            raise ValueError("--episodes and --timesteps must be >= 1")
+
+    @property
+    def gamma_test(self) -> int:
+        """Γ_test."""
+        return self.budget if self.budget_test is None else self.budget_test
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> AttackSettings:
+        """From plain data (YAML, parsed flags), failing loudly on unknown keys."""
+        check_keys(cls, data, "attack config")
+        data = dict(data)
+        if data.get("hindsight_lengths") is not None:
+            data["hindsight_lengths"] = tuple(data["hindsight_lengths"])
+        if isinstance(data.get("hyperparams"), list):  # --ppo's (key, value) pairs
+            data["hyperparams"] = dict(data["hyperparams"])
+        return cls(**data)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain data (YAML-safe)."""
+        out = dataclasses.asdict(self)
+        if out["hindsight_lengths"] is not None:
+            out["hindsight_lengths"] = list(out["hindsight_lengths"])
+        if out["detector"] is None:  # so the run folders of attacks without one keep their config.yaml
+            del out["detector"]
+        return out
+
+
+def _default(f: dataclasses.Field[Any]) -> Any:
+    return f.default_factory() if f.default is dataclasses.MISSING else f.default  # type: ignore[operator]
+
+
+#: Each settings field's flag: (field name, flag, help, argparse keywords with the field's default), in the
+#: dataclass's order; the parsed value lands under the field's name.
+FLAGS: tuple[tuple[str, str, str, dict[str, Any]], ...] = tuple(
+    (f.name, f.metadata["flag"] or "--" + f.name.replace("_", "-"), f.metadata["help"],
+     {"dest": f.name, "default": _default(f), **f.metadata["argparse"]})
+    for f in dataclasses.fields(AttackSettings)
+)  # fmt: skip
