@@ -242,7 +242,7 @@ def cmd_detect(args: argparse.Namespace) -> int:
     for name in [*names, *([args.evade] if args.evade else [])]:
         if name not in known:
             raise ValueError(f"unknown detector {name!r}; registered: {', '.join(known)} (or all)")
-    if args.evade and args.detector_file:
+    if args.evade and args.detector:
         raise ValueError("--evade fits the detector the generator evades; drop --detector-file")
     result = detect.run(
         _attack_settings(args), Path(args.out), detectors=names, adversary=_adversary(args), evade=args.evade,

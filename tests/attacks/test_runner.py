@@ -10,6 +10,7 @@ import pytest
 from attacks.runner import make_attack, run_attack
 from robustdrive.attack_settings import AttackSettings
 from robustdrive.cli import main
+from robustdrive.evaluation import EpisodeRecord
 
 #: A PPO small enough to train in seconds: SB3 defaults otherwise.
 SMALL_PPO = {"n_steps": 256, "batch_size": 64, "n_epochs": 4}
@@ -24,8 +25,12 @@ def test_sparse_run_writes_its_folder_and_a_rerun_resumes(tmp_path: Path) -> Non
     first = run_attack(s, out)
     for name in ("config.yaml", "command.txt", "meta.json", "adversary.zip", "monitor.csv", "records.json"):
         assert (out / name).is_file(), name
-    assert first["episodes"] == 4 and set(first["metrics"]) >= {"SR", "CR", "AS", "AR", "ANA", "AE"}
-    assert all(r["attacks"] <= 2 for r in json.loads((out / "records.json").read_text()))
+    assert first.summary["episodes"] == 4
+    assert set(first.summary["metrics"]) >= {"SR", "CR", "AS", "AR", "ANA", "AE"}
+    # The records come back in memory, exactly as written to the run folder.
+    written = json.loads((out / "records.json").read_text())
+    assert first.records == [EpisodeRecord.from_dict(d) for d in written]
+    assert len(first.records) == 4 and all(r.attacks <= 2 for r in first.records)
     stamp = (out / "adversary.zip").stat().st_mtime_ns
     chunks = sorted(p.name for p in (out / "records").iterdir())
     again = run_attack(s, out)  # finds the adversary and every chunk: nothing is recomputed
@@ -47,7 +52,7 @@ def test_a_short_training_raises_the_collision_rate_above_no_attack(tmp_path: Pa
     collision below comes from what it learned.
     """
     base = {"victim": "driver:cautious", "env": "robustdrive/LeftTurn-v2", "episodes": 12, "budget": 3}
-    clean = run_attack(AttackSettings(attack="none", **base), tmp_path / "none")
+    clean = run_attack(AttackSettings(attack="none", **base), tmp_path / "none").summary
     s = AttackSettings(
         attack="action-modification",
         timesteps=4096,
@@ -56,7 +61,7 @@ def test_a_short_training_raises_the_collision_rate_above_no_attack(tmp_path: Pa
         hyperparams=FAST_PPO,
         **base,
     )
-    attacked = run_attack(s, tmp_path / "ama")
+    attacked = run_attack(s, tmp_path / "ama").summary
     assert clean["metrics"]["CR"]["value"] == 0.0
     assert attacked["metrics"]["CR"]["value"] > clean["metrics"]["CR"]["value"]
 

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import json
 from pathlib import Path
 from typing import Any
 
@@ -24,10 +23,7 @@ BASE = AttackSettings(attack="none", victim="zoo:ppo-paper", env="robustdrive/Le
 
 def _clean(tmp: Path, name: str, seed: int, episodes: int) -> list[Stream]:
     s = dataclasses.replace(BASE, eval_seed=seed, episodes=episodes)
-    run_attack(s, tmp / name)
-    return [
-        Stream.of(EpisodeRecord.from_dict(d)) for d in json.loads((tmp / name / "records.json").read_text())
-    ]
+    return [Stream.of(r) for r in run_attack(s, tmp / name).records]
 
 
 @pytest.fixture(scope="module")
