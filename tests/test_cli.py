@@ -104,47 +104,12 @@ def test_attack_and_detect_take_every_attack_flag_with_one_meaning() -> None:
     from robustdrive.attack_settings import FLAGS, AttackSettings
     from robustdrive.cli import _attack_settings
 
-    argv = [
-        "--victim",
-        "zoo:ppo",
-        "--attack",
-        "timed",
-        "--scenario",
-        "flow1",
-        "--pg",
-        "pgd",
-        "--epsilon",
-        "0.05",
-        "--pgd-steps",
-        "3",
-        "--budget",
-        "3",
-        "--budget-test",
-        "2",
-        "--timesteps",
-        "64",
-        "--seed",
-        "4",
-        "--episodes",
-        "7",
-        "--eval-seed",
-        "11",
-        "--plain-obs",
-        "--no-clip",
-        "--playout",
-        "--counterfactual",
-        "--switch-bias",
-        "-0.5",
-        "--ppo",
-        "n_steps=64",
-        "gamma=0.9",
-        "--force",
-        "--hindsight-lengths",
-        "1",
-        "2",
-        "--detector-file",
-        "d.npz",
-    ]
+    argv = (  # noqa: SIM905 (a command line reads best as one)
+        "--victim zoo:ppo --attack timed --scenario flow1 --pg pgd --epsilon 0.05 --pgd-steps 3 --budget 3 "
+        "--budget-test 2 --timesteps 64 --seed 4 --episodes 7 --eval-seed 11 --plain-obs --no-clip --playout "
+        "--counterfactual --switch-bias -0.5 --ppo n_steps=64 gamma=0.9 --force --hindsight-lengths 1 2 "
+        "--detector-file d.npz"
+    ).split()
     parser = build_parser()
     on_attack = _attack_settings(parser.parse_args(["attack", *argv]))
     on_detect = _attack_settings(parser.parse_args(["detect", *argv]))
