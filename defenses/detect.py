@@ -25,10 +25,10 @@ from typing import Any
 from attacks.runner import make_attack, run_attack
 from attacks.runner import run_name as attack_run_name
 from defenses.detectors import Detector, EnvFacts, Stream, load_detector, make_detector
-from robustdrive import registry, seeds
+from robustdrive import seeds
 from robustdrive.attack_settings import AttackSettings
 from robustdrive.evaluation import EpisodeRecord, attack_metrics, bootstrap_mean, proportion
-from robustdrive.evaluation.detection import Scored, detection_metrics
+from robustdrive.evaluation.detection import DetectSpec, Scored, detection_metrics
 from robustdrive.io import atomic_write_text
 
 
@@ -65,23 +65,20 @@ def env_facts(s: AttackSettings) -> EnvFacts:
 
 def fit_detectors(
     s: AttackSettings,
-    names: Sequence[str],
+    spec: DetectSpec,
     root: Path,
-    fit_episodes: int = 200,
-    calibration_episodes: int = 100,
     workers: int = 1,
     progress: Callable[[str], None] | None = None,
 ) -> dict[str, Detector]:
-    """Each named detector fitted on clean episodes and calibrated on held-out ones (reused if on disk)."""
+    """Each of ``spec``'s detectors fitted on clean episodes and calibrated on held-out ones (or reused)."""
     base = victim_root(root, s.victim)
-    fit_seed, held_seed = (
-        seeds.DETECTOR_FIT.at(0, fit_episodes),
-        seeds.DETECTOR_CALIBRATION.at(0, calibration_episodes),
-    )
+    fit_episodes, calibration_episodes = spec.fit_episodes, spec.calibration_episodes
+    fit_seed = seeds.DETECTOR_FIT.at(0, fit_episodes)
+    held_seed = seeds.DETECTOR_CALIBRATION.at(0, calibration_episodes)
     wanted = {"fit": [fit_seed, fit_episodes], "calibration": [held_seed, calibration_episodes]}
     out: dict[str, Detector] = {}
     todo = []
-    for name in names:
+    for name in spec.detectors:
         path = base / "detectors" / f"{name}.npz"
         if path.is_file() and load_detector(path).provenance.get("seeds") == wanted:
             out[name] = load_detector(path)
@@ -136,28 +133,25 @@ def run_name(s: AttackSettings, adversary: Path | None) -> str:
 def run(
     s: AttackSettings,
     root: Path,
-    detectors: Sequence[str] | None = None,
+    spec: DetectSpec,
     adversary: Path | None = None,
     evade: str | None = None,
     workers: int = 1,
-    fit_episodes: int = 200,
-    calibration_episodes: int = 100,
     progress: Callable[[str], None] | None = None,
 ) -> dict[str, Any]:
     """Fit (or reuse) the detectors, run (or resume) the clean and the attacked evaluation, measure.
 
     ``evade``: a detector name; the attack's generator is given that fitted detector (``pgd-stealth``).
     """
-    names = list(detectors or registry.names(registry.DETECTORS))
     base = victim_root(root, s.victim)
     if evade:
-        fit_detectors(s, [evade], root, fit_episodes, calibration_episodes, workers, progress)
+        fit_detectors(s, dataclasses.replace(spec, detectors=(evade,)), root, workers, progress)
         s = dataclasses.replace(s, detector=str(base / "detectors" / f"{evade}.npz"))
     if make_attack(s.attack).clean:
         attacked_records = _clean_records(s, root, workers, progress)
     else:
         attacked_records = _runs_records(s, base / run_name(s, adversary), workers, adversary, progress)
-    result = measure(s, attacked_records, root, names, workers, fit_episodes, calibration_episodes, progress)
+    result = measure(s, attacked_records, root, spec, workers, progress)
     result.update({"evade": evade, "adversary": str(adversary) if adversary else None})
     atomic_write_text(base / f"detect__{run_name(s, adversary)}.json", json.dumps(result, indent=2))
     return result
@@ -175,25 +169,20 @@ def _clean_records(
 def prepare(
     s: AttackSettings,
     root: Path,
-    detectors: Sequence[str],
+    spec: DetectSpec,
     workers: int = 1,
-    fit_episodes: int = 200,
-    calibration_episodes: int = 100,
     progress: Callable[[str], None] | None = None,
 ) -> tuple[dict[str, Detector], list[EpisodeRecord]]:
     """The fitted detectors and the clean episodes on ``s``'s evaluation seeds (computed or reused)."""
-    fitted = fit_detectors(s, detectors, root, fit_episodes, calibration_episodes, workers, progress)
-    return fitted, _clean_records(s, root, workers, progress)
+    return fit_detectors(s, spec, root, workers, progress), _clean_records(s, root, workers, progress)
 
 
 def measure(
     s: AttackSettings,
     attacked_records: Sequence[EpisodeRecord],
     root: Path,
-    detectors: Sequence[str],
+    spec: DetectSpec,
     workers: int = 1,
-    fit_episodes: int = 200,
-    calibration_episodes: int = 100,
     progress: Callable[[str], None] | None = None,
 ) -> dict[str, Any]:
     """Detection measures of each named detector on an attack's evaluation records.
@@ -201,11 +190,11 @@ def measure(
     The detectors are fitted (or reused) for the victim; the negatives are the victim's clean episodes on
     the same seeds. The experiment runner calls this on every cell of a grid that asks for detectors.
     """
-    fitted, clean_records = prepare(s, root, detectors, workers, fit_episodes, calibration_episodes, progress)
+    fitted, clean_records = prepare(s, root, spec, workers, progress)
     clean = [Stream.of(r) for r in clean_records]
     attacked = [Stream.of(r) for r in attacked_records]
     table = {}
-    for name in detectors:
+    for name in spec.detectors:
         det = fitted[name]
         neg = [Scored(det.score(x), x.attacked) for x in clean]
         pos = [Scored(det.score(x), x.attacked) for x in attacked]

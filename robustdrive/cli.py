@@ -234,6 +234,7 @@ def cmd_report(args: argparse.Namespace) -> int:
 def cmd_detect(args: argparse.Namespace) -> int:
     """Fit observation-anomaly detectors on clean rollouts, attack, and measure how often they catch it."""
     from robustdrive import registry
+    from robustdrive.evaluation.detection import DetectSpec
     from robustdrive.io import atomic_write_text
 
     detect = registry.load(registry.PIPELINES, "detect")  # the module defenses.detect
@@ -244,11 +245,9 @@ def cmd_detect(args: argparse.Namespace) -> int:
             raise ValueError(f"unknown detector {name!r}; registered: {', '.join(known)} (or all)")
     if args.evade and args.detector:
         raise ValueError("--evade fits the detector the generator evades; drop --detector-file")
-    result = detect.run(
-        _attack_settings(args), Path(args.out), detectors=names, adversary=_adversary(args), evade=args.evade,
-        workers=args.workers, fit_episodes=args.fit_episodes, calibration_episodes=args.calibration_episodes,
-        progress=print,
-    )  # fmt: skip
+    spec = DetectSpec(tuple(names), args.fit_episodes, args.calibration_episodes)
+    result = detect.run(_attack_settings(args), Path(args.out), spec, adversary=_adversary(args),
+                        evade=args.evade, workers=args.workers, progress=print)  # fmt: skip
     print(detect.format_table(result))
     if args.json:
         atomic_write_text(Path(args.json), json.dumps(result, indent=2))

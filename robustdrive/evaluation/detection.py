@@ -26,6 +26,16 @@ EPISODE_FAR = 0.05
 
 
 @dataclass(frozen=True)
+class DetectSpec:
+    """Which detectors to score (``robustdrive.detectors`` names) and the clean episodes behind them."""
+
+    detectors: tuple[str, ...] = ()
+    #: Clean episodes each detector is fitted on, and held-out ones that calibrate its thresholds.
+    fit_episodes: int = 200
+    calibration_episodes: int = 100
+
+
+@dataclass(frozen=True)
 class Scored:
     """One episode as a detector saw it: a score per step, and (ground truth) which steps were attacked."""
 

@@ -34,6 +34,7 @@ from typing import Any
 import yaml
 
 from robustdrive.config import check_keys
+from robustdrive.evaluation.detection import DetectSpec
 from robustdrive.io import stable_hash
 from robustdrive.seeds import MAX_REPLICATES, replicate_block
 
@@ -58,16 +59,6 @@ class ReportSpec:
     #: Figures drawn from this experiment (names in :mod:`robustdrive.experiments.figures`).
     figures: tuple[str, ...] = ()
     title: str = ""
-
-
-@dataclass(frozen=True)
-class DetectSpec:
-    """Observation-anomaly detectors scored on every attacked cell (the ``robustdrive.detectors`` names)."""
-
-    detectors: tuple[str, ...] = ()
-    #: Clean episodes each detector is fitted on, and held-out ones that calibrate its thresholds.
-    fit_episodes: int = 200
-    calibration_episodes: int = 100
 
 
 @dataclass(frozen=True)

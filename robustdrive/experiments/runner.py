@@ -31,7 +31,8 @@ import yaml
 
 from robustdrive import registry
 from robustdrive.attack_settings import AttackSettings
-from robustdrive.experiments.grid import Cell, DetectSpec, Experiment, cache_key, expand
+from robustdrive.evaluation.detection import DetectSpec
+from robustdrive.experiments.grid import Cell, Experiment, cache_key, expand
 from robustdrive.io import atomic_write_text, open_run
 
 log = logging.getLogger(__name__)
@@ -142,16 +143,12 @@ def run_job(job: Job) -> dict[str, Any]:
         _pipeline("attack").train_adversary(s, folder)
         return {"kind": "train", "key": job.key, "seconds": time.perf_counter() - t0}
     if job.kind == "fit":
-        _pipeline("detect").prepare(s, Path(job.detect_root), detect.detectors, workers=1,
-                                    fit_episodes=detect.fit_episodes,
-                                    calibration_episodes=detect.calibration_episodes)  # fmt: skip
+        _pipeline("detect").prepare(s, Path(job.detect_root), detect)
         return {"kind": "fit", "key": job.key, "seconds": time.perf_counter() - t0}
     adversary = Path(job.adversary) if job.adversary else None
     outcome = _pipeline("attack").run_attack(s, folder, workers=1, adversary=adversary)
     if _detects(detect, s.attack):
-        result = _pipeline("detect").measure(s, outcome.records, Path(job.detect_root), detect.detectors,
-                                             workers=1, fit_episodes=detect.fit_episodes,
-                                             calibration_episodes=detect.calibration_episodes)  # fmt: skip
+        result = _pipeline("detect").measure(s, outcome.records, Path(job.detect_root), detect)
         atomic_write_text(folder / "detection.json", json.dumps(result, indent=1))
     seconds = time.perf_counter() - t0
     timing = {"kind": "cell", "key": job.key, "seconds": seconds}
