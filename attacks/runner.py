@@ -32,7 +32,8 @@ from robustdrive import registry, seeds
 from robustdrive.attack_settings import AttackSettings
 from robustdrive.evaluation import EpisodeRecord, attack_metrics
 from robustdrive.evaluation.parallel import map_parallel
-from robustdrive.io import atomic_write, atomic_write_text, open_run
+from robustdrive.io import atomic_write, atomic_write_text
+from robustdrive.runs import open_run
 
 log = logging.getLogger(__name__)
 

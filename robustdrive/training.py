@@ -38,7 +38,8 @@ from robustdrive import seeds
 from robustdrive.config import check_keys
 from robustdrive.evaluation import episode_metrics
 from robustdrive.evaluation.rollout import run_episode_vec
-from robustdrive.io import atomic_write, atomic_write_text, fsync_file, open_run, run_metadata
+from robustdrive.io import atomic_write, atomic_write_text, fsync_file
+from robustdrive.runs import open_run, run_metadata
 
 if TYPE_CHECKING:  # stable-baselines3 pulls in torch: import it only when training
     from stable_baselines3.common.base_class import BaseAlgorithm

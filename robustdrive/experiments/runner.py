@@ -33,7 +33,8 @@ from robustdrive import registry
 from robustdrive.attack_settings import AttackSettings
 from robustdrive.evaluation.detection import DetectSpec
 from robustdrive.experiments.grid import Cell, Experiment, cache_key, expand
-from robustdrive.io import atomic_write_text, open_run
+from robustdrive.io import atomic_write_text
+from robustdrive.runs import open_run
 
 log = logging.getLogger(__name__)
 

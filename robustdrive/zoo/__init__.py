@@ -54,7 +54,7 @@ def metadata(name: str) -> dict[str, Any]:
 
 def build(names: list[str] | None, runs_root: Path, dest: Path | None = None) -> list[str]:
     """Train the named zoo victims (all by default) and copy checkpoint + metadata into the zoo."""
-    from robustdrive.io import run_metadata
+    from robustdrive.runs import run_metadata
     from robustdrive.training import load_victim_config, train_victim
 
     table = entries()
