@@ -157,7 +157,7 @@ def _estimate(key: str, est: dict[str, float]) -> str:
     return f"  {key:>7} {est['value']:8.3f}  95% CI [{est['low']:.3f}, {est['high']:.3f}]  {spread}"
 
 
-def _attack_settings(args: argparse.Namespace, **overrides: Any) -> Any:
+def _attack_settings(args: argparse.Namespace) -> Any:
     """The AttackSettings of the parsed attack flags (:data:`robustdrive.attack_settings.FLAGS`), with the
     env inferred from the victim where ``--env`` is not given."""
     from robustdrive import registry
@@ -165,7 +165,7 @@ def _attack_settings(args: argparse.Namespace, **overrides: Any) -> Any:
     from robustdrive.victims import victim_env
 
     registry.load(registry.ATTACKS, args.attack)  # an unknown attack fails before anything runs
-    values = {name: getattr(args, name) for name, *_ in FLAGS} | overrides
+    values = {name: getattr(args, name) for name, *_ in FLAGS}
     values["env"] = victim_env(values["victim"], values["env"])
     return AttackSettings.from_dict(values)
 
