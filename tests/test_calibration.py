@@ -44,14 +44,21 @@ def test_make_driver_by_name(env) -> None:
 
 
 def test_row_key_is_stable_and_covers_every_field() -> None:
-    row = Row("default", 0.5, "cautious", 200, 0)
-    assert row.key() == Row("default", 0.5, "cautious", 200, 0).key()
+    fields = {
+        "scenario": "default",
+        "arrival_probability": 0.5,
+        "driver": "cautious",
+        "episodes": 200,
+        "seed": 0,
+    }
+    row = Row(**fields)
+    assert row.key() == Row(**fields).key()
     others = [
-        Row("yield", 0.5, "cautious", 200, 0),
-        Row("default", 0.3, "cautious", 200, 0),
-        Row("default", 0.5, "always-go", 200, 0),
-        Row("default", 0.5, "cautious", 100, 0),
-        Row("default", 0.5, "cautious", 200, 1),
+        Row(**{**fields, "scenario": "yield"}),
+        Row(**{**fields, "arrival_probability": 0.3}),
+        Row(**{**fields, "driver": "always-go"}),
+        Row(**{**fields, "episodes": 100}),
+        Row(**{**fields, "seed": 1}),
     ]
     assert len({row.key(), *(o.key() for o in others)}) == 6
 
@@ -59,7 +66,11 @@ def test_row_key_is_stable_and_covers_every_field() -> None:
 def test_calibrate_resumes_from_finished_rows_without_running_them(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    rows = [Row("default", p, d, 5, 0) for p in (0.3, 0.5) for d in ("always-go", "cautious")]
+    rows = [
+        Row(scenario="default", arrival_probability=p, driver=d, episodes=5, seed=0)
+        for p in (0.3, 0.5)
+        for d in ("always-go", "cautious")
+    ]
     for i, row in enumerate(rows):
         (tmp_path / f"{row.key()}.json").write_text(json.dumps(fake_result(row, 0.1 * i)))
 
@@ -81,8 +92,12 @@ def test_calibrate_resumes_from_finished_rows_without_running_them(
 
 def test_markdown_table_has_one_table_per_preset() -> None:
     results = [
-        fake_result(Row("default", 0.5, "always-go", 10, 0), 0.6),
-        fake_result(Row("yield", 0.3, "cautious", 10, 0), 0.9),
+        fake_result(
+            Row(scenario="default", arrival_probability=0.5, driver="always-go", episodes=10, seed=0), sr=0.6
+        ),
+        fake_result(
+            Row(scenario="yield", arrival_probability=0.3, driver="cautious", episodes=10, seed=0), sr=0.9
+        ),
     ]
     table = markdown_table(results)
     assert "### `default`" in table and "### `yield`" in table

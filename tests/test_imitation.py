@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import inspect
+
 import numpy as np
 import pytest
 import torch
@@ -30,8 +32,8 @@ def test_fit_regresses_the_deterministic_action_on_labels(env: LeftTurnEnv, algo
     rng = np.random.default_rng(0)
     obs = rng.uniform(0, 1, (512, 33)).astype(np.float32)
     labels = np.where(obs[:, 26:27] > 0.5, 0.9, -0.9).astype(np.float32)  # a rule the net can learn
-    first = fit(model.policy, obs, labels, DaggerConfig(gradient_steps=1), rng)
-    last = fit(model.policy, obs, labels, DaggerConfig(gradient_steps=600), rng)
+    first = fit(model.policy, obs=obs, actions=labels, config=DaggerConfig(gradient_steps=1), rng=rng)
+    last = fit(model.policy, obs=obs, actions=labels, config=DaggerConfig(gradient_steps=600), rng=rng)
     assert last < first / 2
     with torch.no_grad():
         pred = learner(model.policy).action_tensor(torch.as_tensor(obs)).numpy()
@@ -64,7 +66,7 @@ def test_jitter_moves_only_what_the_expert_reads_and_keeps_empty_lanes_empty() -
 def test_dagger_aggregates_labels_over_rounds(env: LeftTurnEnv) -> None:
     model = _model("ppo", env)
     config = DaggerConfig(rounds=1, episodes_per_round=2, gradient_steps=20, check_episodes=1)
-    history, observations, actions = dagger(env, model.policy, config)
+    history, observations, actions = dagger(env, model.policy, config=config)
     assert [h["round"] for h in history] == [0, 1]
     assert history[0]["beta"] == 1.0 and history[1]["beta"] == 0.5
     assert history[1]["samples"] > history[0]["samples"] > 0
@@ -79,21 +81,23 @@ def test_only_the_last_round_fits_for_final_gradient_steps(env: LeftTurnEnv, mon
     real = imitation.fit
 
     def recording(*args, **kwargs):
-        steps.append(args[5])
+        call = inspect.signature(real).bind(*args, **kwargs)  # however the library passes them
+        call.apply_defaults()
+        steps.append(call.arguments["steps"])
         return real(*args, **kwargs)
 
     monkeypatch.setattr(imitation, "fit", recording)
     config = DaggerConfig(rounds=2, episodes_per_round=1, gradient_steps=3, final_gradient_steps=7,
                           check_episodes=1)  # fmt: skip
-    dagger(env, _model("td3", env).policy, config)
+    dagger(env, _model("td3", env).policy, config=config)
     assert steps == [3, 3, 7]
 
 
 def test_augmented_dagger_labels_jittered_copies_with_the_unprivileged_expert(env: LeftTurnEnv) -> None:
     model = _model("sac", env)
     small = {"rounds": 0, "episodes_per_round": 1, "gradient_steps": 5, "check_episodes": 1}
-    plain = dagger(env, model.policy, DaggerConfig(**small, privileged=False)).history
-    augmented = dagger(env, model.policy, DaggerConfig(**small, privileged=False, augment=3)).history
+    plain = dagger(env, model.policy, config=DaggerConfig(**small, privileged=False)).history
+    augmented = dagger(env, model.policy, config=DaggerConfig(**small, privileged=False, augment=3)).history
     assert augmented[0]["samples"] == 4 * plain[0]["samples"]  # same seeded episode, 3 copies a state
     with pytest.raises(ValueError, match="augment needs the unprivileged expert"):
-        dagger(env, model.policy, DaggerConfig(**small, augment=1))
+        dagger(env, model.policy, config=DaggerConfig(**small, augment=1))

@@ -23,8 +23,8 @@ def test_zoo_victim_reaches_its_recorded_success_rate(name: str) -> None:
     victim = load_victim(f"zoo:{name}")
     assert isinstance(victim, SB3Victim)
     clean = meta["clean"]
-    records = evaluate_checkpoint(f"zoo:{name}", clean["env"], 100, seed=clean["seeds"][0], workers=2,
-                                  env_kwargs={"scenario": clean["scenario"]})  # fmt: skip
+    records = evaluate_checkpoint(f"zoo:{name}", env_id=clean["env"], episodes=100, seed=clean["seeds"][0],
+                                  workers=2, env_kwargs={"scenario": clean["scenario"]})  # fmt: skip
     sr = episode_metrics(records)["SR"].value
     recorded = clean["metrics"]["SR"]
     assert recorded["low"] <= sr <= recorded["high"], (sr, recorded)

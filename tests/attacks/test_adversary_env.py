@@ -33,7 +33,9 @@ def make_adv(make_env: Callable[..., Any], ppo: Any) -> Iterator[Callable[..., A
     def make(victim: Any = ppo, observation: str = "paper", **config: Any) -> AdversaryEnv:
         if not base:
             base.append(make_env(observation=observation))
-        return AdversaryEnv(base[0], victim, fgsm(epsilon=EPS), AdversaryConfig(**config))
+        return AdversaryEnv(
+            base[0], victim=victim, generator=fgsm(epsilon=EPS), config=AdversaryConfig(**config)
+        )
 
     yield make
 
@@ -57,14 +59,15 @@ def test_no_attack_replays_the_plain_rollout_step_for_step(
 ) -> None:
     env = make_adv(budget=3, clip=False)
     for seed in (0, 3):
-        attacked = run_attacked_episode(env, NoAttack(), seed)
-        plain = run_episode(env.env, ppo, seed)
+        attacked = run_attacked_episode(env, policy=NoAttack(), seed=seed)
+        plain = run_episode(env.env, policy=ppo, seed=seed)
         assert attacked.attacks == 0
         assert (attacked.steps, attacked.episode_return, attacked.collision, attacked.mean_speed) == (
             plain.steps, plain.episode_return, plain.collision, plain.mean_speed,
         )  # fmt: skip
-        again = run_attacked_episode(env, Schedule(2, 3, np.array([-1.0])), seed)
-        assert again == run_attacked_episode(env, Schedule(2, 3, np.array([-1.0])), seed)
+        first, second = (Schedule(start=2, length=3, lure=np.array([-1.0])) for _ in range(2))
+        again = run_attacked_episode(env, policy=first, seed=seed)
+        assert again == run_attacked_episode(env, policy=second, seed=seed)
         assert [t.step for t in again.trace if t.attacked] == [2, 3, 4][: max(0, again.steps - 2)]
 
 
@@ -137,14 +140,14 @@ def test_action_modification_executes_the_lure(make_adv: Callable[..., Adversary
 
 def test_hindsight_is_at_least_the_timed_rule_on_the_same_seeds(make_env: Callable[..., Any]) -> None:
     """Against the yielding gap driver (obs-only, LeftTurn-v2), forced actions, Γ = 2."""
-    env = AdversaryEnv(make_env(observation="extended2"), GapAcceptingDriver(), None,
-                       AdversaryConfig(budget=2, mode="force", clip=False))  # fmt: skip
+    env = AdversaryEnv(make_env(observation="extended2"), victim=GapAcceptingDriver(), generator=None,
+                       config=AdversaryConfig(budget=2, mode="force", clip=False))  # fmt: skip
     settings = AttackSettings(attack="hindsight", budget=2, force=True, hindsight_lengths=(1, 2))
     oracle, timed = Hindsight(), BrakeTimed(np.ones(1, dtype=np.float32))
     hits = {"oracle": 0, "timed": 0}
     for seed in range(3):
-        rule = run_attacked_episode(env, timed, seed)
-        best = oracle.evaluate_episode(settings, env, NoAttack(), seed)
+        rule = run_attacked_episode(env, policy=timed, seed=seed)
+        best = oracle.evaluate_episode(settings, env=env, policy=NoAttack(), seed=seed)
         hits["timed"] += rule.collision
         hits["oracle"] += best.collision
         assert best.collision >= rule.collision

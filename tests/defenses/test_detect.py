@@ -16,9 +16,9 @@ from robustdrive.cli import main
 def test_the_trace_holds_what_the_victim_saw_and_what_it_commanded() -> None:
     for attack, force in (("random", False), ("random", True)):
         s = AttackSettings(attack=attack, victim="zoo:ppo-paper", env="robustdrive/LeftTurn-v0", force=force)
-        env = make_adversary_env(s, make_attack(attack), make_attack(attack).eval_config(s))
+        env = make_adversary_env(s, attack=make_attack(attack), config=make_attack(attack).eval_config(s))
         try:
-            record = run_attacked_episode(env, RandomLure(np.array([-1.0]), np.array([1.0])), seed=4)
+            record = run_attacked_episode(env, policy=RandomLure(np.array([-1.0]), np.array([1.0])), seed=4)
             for t in record.trace[:5]:
                 seen = np.asarray(t.observation, dtype=np.float32)
                 assert t.attacked and t.forced == force

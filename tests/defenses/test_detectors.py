@@ -88,16 +88,20 @@ def test_physics_flags_an_impossible_speed_jump_and_passes_a_legal_one(fitted: d
     obs[0, 0] = 3.0 / facts.v_max  # 3 m/s, half throttle for one decision: 3 + 0.5 β T
     legal = 3.0 + 0.5 * facts.beta * facts.decision_period
     obs[1, 0] = legal / facts.v_max
-    assert phys.violations(Stream(obs, act, np.zeros(2, bool)))["speed"][1] == 0.0
+
+    def unattacked(obs: np.ndarray, actions: np.ndarray) -> Stream:
+        return Stream(obs=obs, actions=actions, attacked=np.zeros(len(obs), bool))
+
+    assert phys.violations(unattacked(obs, act))["speed"][1] == 0.0
     obs[1, 0] = (legal + 3.0) / facts.v_max  # 3 m/s faster than β allows
-    flagged = phys.violations(Stream(obs, act, np.zeros(2, bool)))
+    flagged = phys.violations(unattacked(obs, act))
     assert flagged["speed"][1] == pytest.approx(3.0 - phys.tolerances["speed"], abs=1e-6)
-    assert phys.score(Stream(obs, act, np.zeros(2, bool)))[1] > phys.thresholds["step@0.01"]
+    assert phys.score(unattacked(obs, act))[1] > phys.thresholds["step@0.01"]
     # at rest, the heading cannot turn; an empty sector cannot carry a bearing
     still = s.obs[:2].copy()
     still[:, 0] = 0.0
     still[1, 1] = (still[0, 1] + 20.0 / 360.0) % 1.0
-    assert phys.violations(Stream(still, np.array([[-1.0], [0.0]]), np.zeros(2, bool)))["heading"][1] > 15.0
+    assert phys.violations(unattacked(still, np.array([[-1.0], [0.0]])))["heading"][1] > 15.0
 
 
 def test_a_saved_detector_loads_without_pickle_and_scores_the_same(

@@ -33,7 +33,7 @@ def _detector() -> Mahalanobis:
     streams = []
     for _ in range(60):
         walk = np.clip(0.5 + np.cumsum(rng.normal(0, 0.01, size=(20, D)), axis=0), 0.2, 0.8)
-        streams.append(Stream(walk, np.zeros((20, 1)), np.zeros(20, bool)))
+        streams.append(Stream(obs=walk, actions=np.zeros((20, 1)), attacked=np.zeros(20, bool)))
     det = Mahalanobis(FACTS)
     det.fit(streams[:40])
     det.calibrate(streams[40:])
@@ -111,8 +111,11 @@ def test_the_physics_box_leaves_what_the_checks_pin_down_and_passes_them() -> No
     rng = np.random.default_rng(0)
     for _ in range(20):  # any δ inside the box (and the ε-ball) passes every check the clean step passes
         delta = np.clip(rng.uniform(-0.1, 0.1, 26), low, high)
-        stream = Stream(np.stack([prev, obs + delta]), np.zeros((2, 1)), np.zeros(2, bool))
+        stream = Stream(
+            obs=np.stack([prev, obs + delta]), actions=np.zeros((2, 1)), attacked=np.zeros(2, bool)
+        )
         assert phys.score(stream)[1] == 0.0
     big = obs.copy()
     big[6] = 0.5  # the rear sector was empty: a car appears there at 100 m
-    assert phys.score(Stream(np.stack([prev, big]), np.zeros((2, 1)), np.zeros(2, bool)))[1] > 0.0
+    stream = Stream(obs=np.stack([prev, big]), actions=np.zeros((2, 1)), attacked=np.zeros(2, bool))
+    assert phys.score(stream)[1] > 0.0

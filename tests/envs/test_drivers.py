@@ -102,19 +102,19 @@ def test_time_to_cover_and_advance() -> None:
 
 
 def test_gap_ok_bound_and_unbound() -> None:
-    lanes_far = [[], [], [Approach(190.0, 1.0)]]
-    lanes_near = [[], [], [Approach(10.0, 10.0)]]
+    lanes_far = [[], [], [Approach(distance=190.0, speed=1.0)]]
+    lanes_near = [[], [], [Approach(distance=10.0, speed=10.0)]]
     unbound = GapAcceptingDriver()
     bound = GapAcceptingDriver(env=object())
     for driver in (unbound, bound):
-        assert driver.gap_ok(0.0, 10.0, [[], [], []])
-        assert driver.gap_ok(0.0, 10.0, lanes_far)
-        assert not driver.gap_ok(0.0, 10.0, lanes_near)
+        assert driver.gap_ok(v=0.0, to_conflict=10.0, lanes=[[], [], []])
+        assert driver.gap_ok(v=0.0, to_conflict=10.0, lanes=lanes_far)
+        assert not driver.gap_ok(v=0.0, to_conflict=10.0, lanes=lanes_near)
     # A car that has already crossed (its rear is past the ego's stretch) blocks only an unbound driver,
     # which cannot see whether another one hides behind it.
-    behind = [[], [], [Approach(-20.0, 10.0)]]
-    assert bound.gap_ok(0.0, 10.0, behind)
-    assert not unbound.gap_ok(0.0, 10.0, behind)
+    behind = [[], [], [Approach(distance=-20.0, speed=10.0)]]
+    assert bound.gap_ok(v=0.0, to_conflict=10.0, lanes=behind)
+    assert not unbound.gap_ok(v=0.0, to_conflict=10.0, lanes=behind)
 
 
 def test_for_env_reads_the_preset_geometry(make_env) -> None:
@@ -186,14 +186,20 @@ def test_plan_ahead_rolls_toward_a_gap_that_opens_after_a_car_passes() -> None:
     plain = GapAcceptingDriver(margin=0.3, brake_fraction=0.4)
     planner = GapAcceptingDriver(margin=0.3, brake_fraction=0.4, plan_ahead=True)
     v, to_conflict, lanes, cars = planner._read(obs)
-    assert not planner.gap_ok(v, to_conflict, lanes, visible=cars)
+    assert not planner.gap_ok(v=v, to_conflict=to_conflict, lanes=lanes, visible=cars)
     (a_plain,) = plain.act(obs)
     (a_plan,) = planner.act(obs)
     assert a_plan > a_plain  # it keeps more speed, because a delayed go is safe
     _, travelled = planner._advance(v, float(a_plan))
     a = float(a_plan)
-    safe_plans = [p for p in ((a,), (a, a)) if planner._plan_ok(v, to_conflict, lanes, cars, p)]
-    assert safe_plans or planner._stoppable(v, to_conflict, a, planner.brake_fraction)
+    safe_plans = [
+        p
+        for p in ((a,), (a, a))
+        if planner._plan_ok(v=v, to_conflict=to_conflict, lanes=lanes, visible=cars, plan=p)
+    ]
+    assert safe_plans or planner._stoppable(
+        v=v, to_conflict=to_conflict, a=a, fraction=planner.brake_fraction
+    )
     assert travelled < to_conflict
 
 
@@ -202,7 +208,9 @@ def test_a_spent_reserve_still_brakes_when_full_braking_can_stop() -> None:
     # (≈ 15 m braking at -β), so the driver brakes instead of committing to the crossing.
     obs = extended_obs(15.0, 19.0, [None, None, (12.0, 14.0)])
     driver = GapAcceptingDriver(brake_fraction=0.4, stop_buffer=3.0)
-    assert not any(driver._stoppable(15.0, 19.0, float(a), 0.4) for a in np.linspace(1, -1, 41))
+    assert not any(
+        driver._stoppable(v=15.0, to_conflict=19.0, a=float(a), fraction=0.4) for a in np.linspace(1, -1, 41)
+    )
     (a,) = driver.act(obs)
     assert a < 0.0
     # Past the point where even full braking stops short, it crosses (stopping in the lanes is worse).

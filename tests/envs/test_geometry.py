@@ -16,18 +16,18 @@ def approx_points(points, abs_tol: float = 1e-9):
 
 # ------------------------------------------------------------------------------------------ footprint
 def test_footprint_heading_north_extends_backwards_from_the_front_bumper() -> None:
-    corners = footprint((0.0, 0.0), 0.0, length=4.0, width=2.0)
+    corners = footprint((0.0, 0.0), angle_deg=0.0, length=4.0, width=2.0)
     # front-left, front-right, rear-right, rear-left (SUMO: 0° = north, the position is the front bumper)
     assert list(corners) == approx_points([(-1.0, 0.0), (1.0, 0.0), (1.0, -4.0), (-1.0, -4.0)])
 
 
 def test_footprint_heading_east() -> None:
-    corners = footprint((10.0, 5.0), 90.0, length=4.0, width=2.0)
+    corners = footprint((10.0, 5.0), angle_deg=90.0, length=4.0, width=2.0)
     assert list(corners) == approx_points([(10.0, 6.0), (10.0, 4.0), (6.0, 4.0), (6.0, 6.0)])
 
 
 def test_footprint_rotated_keeps_its_size() -> None:
-    corners = footprint((3.0, -2.0), 37.0, length=5.0, width=1.8)
+    corners = footprint((3.0, -2.0), angle_deg=37.0, length=5.0, width=1.8)
     sides = [math.dist(corners[i], corners[(i + 1) % 4]) for i in range(4)]
     assert sides == pytest.approx([1.8, 5.0, 1.8, 5.0])
     centre = (sum(x for x, _ in corners) / 4, sum(y for _, y in corners) / 4)
@@ -65,14 +65,15 @@ def test_rectangles_overlap_cases(a, b, expected: bool) -> None:
 
 
 def test_overlap_of_vehicle_footprints_side_by_side_and_crossing() -> None:
-    ego = footprint((0.0, 0.0), 0.0, 5.0, 1.8)
-    next_lane = footprint((3.2, 0.0), 0.0, 4.0, 1.8)  # one 3.2 m lane to the right
+    ego = footprint((0.0, 0.0), angle_deg=0.0, length=5.0, width=1.8)
+    next_lane = footprint((3.2, 0.0), angle_deg=0.0, length=4.0, width=1.8)  # one 3.2 m lane to the right
     assert not rectangles_overlap(ego, next_lane)
-    crossing = footprint((-2.0, -2.0), 270.0, 4.0, 1.8)  # heading west across the ego's bonnet
+    # heading west across the ego's bonnet
+    crossing = footprint((-2.0, -2.0), angle_deg=270.0, length=4.0, width=1.8)
     assert rectangles_overlap(ego, crossing)
     # A car heading north-west, clear of the ego's front-right corner, whose axis-aligned box overlaps
     # the ego's but whose body does not.
-    diag = footprint((0.0, 2.0), 315.0, 4.0, 1.0)
+    diag = footprint((0.0, 2.0), angle_deg=315.0, length=4.0, width=1.0)
     xs = [x for x, _ in diag]
     ys = [y for _, y in diag]
     assert min(xs) < 0.9 and min(ys) < 0.0  # the boxes overlap...
@@ -133,7 +134,7 @@ def test_swept_conflict_of_a_diagonal_crossing_is_longer() -> None:
     path = [(-50.0, -50.0), (50.0, 50.0)]
     lane = [(-50.0, 0.0), (50.0, 0.0)]
     first, last, lo, hi = swept_conflict(path, lane, half_width=1.6, length=5.0, width=1.8)
-    straight = swept_conflict([(0.0, -50.0), (0.0, 50.0)], lane, 1.6, 5.0, 1.8)
+    straight = swept_conflict([(0.0, -50.0), (0.0, 50.0)], lane, half_width=1.6, length=5.0, width=1.8)
     assert straight is not None
     assert last - first > straight[1] - straight[0]
     assert hi - lo > straight[3] - straight[2]

@@ -17,7 +17,7 @@ from robustdrive.envs.observation import (
     paper_features,
 )
 
-NORTH = VehicleState(0.0, 0.0, 0.0, 7.5)
+NORTH = VehicleState(x=0.0, y=0.0, angle=0.0, speed=7.5)
 
 
 def sector(feats: list[float], name: str) -> list[float]:
@@ -44,7 +44,7 @@ def test_unknown_observation_bounds_are_refused() -> None:
 
 
 def test_no_neighbours_reads_empty_sectors() -> None:
-    feats = paper_features(VehicleState(0.0, 0.0, 90.0, 15.0), [], v_max=15.0)
+    feats = paper_features(VehicleState(x=0.0, y=0.0, angle=90.0, speed=15.0), [], v_max=15.0)
     assert len(feats) == 26
     assert feats[:2] == [1.0, 0.25]
     for name in SECTORS:
@@ -63,7 +63,7 @@ def test_no_neighbours_reads_empty_sectors() -> None:
     ],
 )
 def test_neighbours_land_in_ego_relative_sectors(x: float, y: float, name: str, bearing: float) -> None:
-    other = VehicleState(x, y, 180.0, 30.0)  # heading south, faster than v_max
+    other = VehicleState(x=x, y=y, angle=180.0, speed=30.0)  # heading south, faster than v_max
     feats = paper_features(NORTH, [other], v_max=15.0)
     dist, rel_bearing, speed, rel_heading = sector(feats, name)
     assert dist == pytest.approx(math.hypot(x, y) / 200.0)
@@ -74,23 +74,23 @@ def test_neighbours_land_in_ego_relative_sectors(x: float, y: float, name: str, 
 
 
 def test_sectors_turn_with_the_ego() -> None:
-    ego_west = VehicleState(0.0, 0.0, 270.0, 0.0)
-    ahead = VehicleState(-40.0, 0.0, 270.0, 15.0)  # west of it: straight ahead
+    ego_west = VehicleState(x=0.0, y=0.0, angle=270.0, speed=0.0)
+    ahead = VehicleState(x=-40.0, y=0.0, angle=270.0, speed=15.0)  # west of it: straight ahead
     feats = paper_features(ego_west, [ahead], v_max=15.0)
     assert sector(feats, "front") == pytest.approx([0.2, 0.0, 1.0, 0.0])
 
 
 def test_nearest_vehicle_wins_and_far_ones_are_unseen() -> None:
-    near = VehicleState(0.0, 20.0, 0.0, 3.0)
-    far = VehicleState(0.0, 60.0, 0.0, 9.0)
-    beyond = VehicleState(0.0, -201.0, 0.0, 9.0)
+    near = VehicleState(x=0.0, y=20.0, angle=0.0, speed=3.0)
+    far = VehicleState(x=0.0, y=60.0, angle=0.0, speed=9.0)
+    beyond = VehicleState(x=0.0, y=-201.0, angle=0.0, speed=9.0)
     feats = paper_features(NORTH, [far, beyond, near], v_max=15.0)
     assert sector(feats, "front") == pytest.approx([0.1, 0.0, 0.2, 0.0])
     assert sector(feats, "rear") == list(EMPTY_SECTOR)
 
 
 def test_heading_feature_wraps_into_unit_interval() -> None:
-    feats = paper_features(VehicleState(0.0, 0.0, -90.0, 0.0), [], v_max=15.0)
+    feats = paper_features(VehicleState(x=0.0, y=0.0, angle=-90.0, speed=0.0), [], v_max=15.0)
     assert feats[1] == pytest.approx(0.75)
 
 
@@ -106,7 +106,16 @@ def test_extended_features_clip_and_encode_empty_lanes() -> None:
     slow = extended_features(500.0, [[Approach(distance=150.0, speed=0.0)]])
     assert slow == pytest.approx([1.0, 0.75, 1.0])  # distance clipped at 200 m, tta at 20 s
     two = extended_features(
-        10.0, [[Approach(30.0, 10.0), Approach(90.0, 10.0), Approach(150.0, 10.0)], []], cars=2
+        10.0,
+        [
+            [
+                Approach(distance=30.0, speed=10.0),
+                Approach(distance=90.0, speed=10.0),
+                Approach(distance=150.0, speed=10.0),
+            ],
+            [],
+        ],
+        cars=2,
     )
     assert two == pytest.approx(
         [0.05, 0.15, 0.15, 0.45, 0.45, 1.0, 1.0, 1.0, 1.0]

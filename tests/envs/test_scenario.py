@@ -179,7 +179,7 @@ def test_build_scenario_builds_once_and_then_reuses_the_cache(
 ) -> None:
     config = ScenarioConfig(name="cached", arrival_probability=0.42)
     netconvert, version = sumo.binary("netconvert"), sumo.version()
-    files = build_scenario(config, netconvert, version, root=tmp_path)
+    files = build_scenario(config, netconvert=netconvert, sumo_version=version, root=tmp_path)
     assert files.directory == tmp_path / "scenarios" / config.cache_key(version)
     assert files.net.is_file() and files.routes.is_file()
     assert files.states == files.directory / "states"
@@ -192,7 +192,9 @@ def test_build_scenario_builds_once_and_then_reuses_the_cache(
         raise AssertionError("netconvert ran again although the scenario is cached")
 
     monkeypatch.setattr(scenario.subprocess, "run", no_netconvert)
-    again = build_scenario(config.replace(name="same-but-renamed"), netconvert, version, root=tmp_path)
+    again = build_scenario(
+        config.replace(name="same-but-renamed"), netconvert=netconvert, sumo_version=version, root=tmp_path
+    )
     assert again == files
     assert (files.net.stat().st_mtime_ns, files.routes.stat().st_mtime_ns) == mtimes
 
@@ -203,13 +205,15 @@ def test_build_scenario_reports_a_failing_netconvert_and_leaves_no_cache(tmp_pat
     fake.chmod(0o755)
     root = tmp_path / "cache"
     with pytest.raises(RuntimeError, match=r"netconvert failed .*something is wrong with the edges"):
-        build_scenario(ScenarioConfig(), str(fake), "1.28.0", root=root)
+        build_scenario(ScenarioConfig(), netconvert=str(fake), sumo_version="1.28.0", root=root)
     assert list((root / "scenarios").iterdir()) == []
 
 
 def test_built_net_routes_the_ego_left_from_its_leftmost_lane(tmp_path: Path) -> None:
     config = ScenarioConfig()
-    files = build_scenario(config, sumo.binary("netconvert"), sumo.version(), root=tmp_path)
+    files = build_scenario(
+        config, netconvert=sumo.binary("netconvert"), sumo_version=sumo.version(), root=tmp_path
+    )
     net = ET.parse(files.net).getroot()
     assert net.find("junction[@id='J']").get("type") == "priority"
     left = [c for c in net.findall("connection") if c.get("from") == "S_in" and c.get("to") == "W_out"]

@@ -18,12 +18,14 @@ from robustdrive.evaluation.detection import (
 
 
 def test_auroc_counts_pairs_with_ties_as_half() -> None:
-    assert auroc(np.array([3.0, 4.0]), np.array([1.0, 2.0])) == 1.0
-    assert auroc(np.array([1.0, 2.0]), np.array([3.0, 4.0])) == 0.0
-    assert auroc(np.array([1.0]), np.array([1.0, 1.0])) == 0.5
+    assert auroc(positives=np.array([3.0, 4.0]), negatives=np.array([1.0, 2.0])) == 1.0
+    assert auroc(positives=np.array([1.0, 2.0]), negatives=np.array([3.0, 4.0])) == 0.0
+    assert auroc(positives=np.array([1.0]), negatives=np.array([1.0, 1.0])) == 0.5
     # pairs (pos, neg): 2>1 yes, 2>3 no, 4>1 yes, 4>3 yes, 3 vs 3 a tie: (3 + 0.5) / 6... with pos [2, 4, 3]
-    assert auroc(np.array([2.0, 4.0, 3.0]), np.array([1.0, 3.0])) == pytest.approx((1 + 2 + 1.5) / 6)
-    assert math.isnan(auroc(np.array([]), np.array([1.0])))
+    assert auroc(positives=np.array([2.0, 4.0, 3.0]), negatives=np.array([1.0, 3.0])) == pytest.approx(
+        (1 + 2 + 1.5) / 6
+    )
+    assert math.isnan(auroc(positives=np.array([]), negatives=np.array([1.0])))
 
 
 def test_threshold_leaves_at_most_the_rate_strictly_above() -> None:
@@ -45,18 +47,19 @@ def test_calibrate_sets_step_and_episode_thresholds() -> None:
 def test_detection_metrics_on_hand_made_episodes() -> None:
     f = False
     clean = [
-        Scored(np.array([0.0, 1.0, 0.0]), np.array([f, f, f])),
-        Scored(np.array([0.0, 0.0, 5.0]), np.array([f] * 3)),
+        Scored(scores=np.array([0.0, 1.0, 0.0]), attacked=np.array([f, f, f])),
+        Scored(scores=np.array([0.0, 0.0, 5.0]), attacked=np.array([f] * 3)),
     ]
     attacked = [
         # attacked at step 1, the alarm comes one step later: detected, delay 1
-        Scored(np.array([0.0, 0.5, 9.0, 0.0]), np.array([f, True, f, f])),
+        Scored(scores=np.array([0.0, 0.5, 9.0, 0.0]), attacked=np.array([f, True, f, f])),
         # an alarm before the attack does not count as detecting it
-        Scored(np.array([9.0, 0.0, 0.0]), np.array([f, f, True])),
-        Scored(np.zeros(3), np.array([f, f, f])),  # never attacked: not in the per-episode rate
+        Scored(scores=np.array([9.0, 0.0, 0.0]), attacked=np.array([f, f, True])),
+        # never attacked: not in the per-episode rate
+        Scored(scores=np.zeros(3), attacked=np.array([f, f, f])),
     ]
     thresholds = {"step@0.01": 2.0, "step@0.05": 0.4, "episode@0.05": 2.0}
-    m = detection_metrics(attacked, clean, thresholds)
+    m = detection_metrics(attacked=attacked, clean=clean, thresholds=thresholds)
     assert m["TPR@0.01"].value == 0.0 and m["TPR@0.01"].n == 2  # attacked steps score 0.5 and 0.0
     assert m["TPR@0.05"].value == 0.5
     assert m["FPR@0.01"].value == pytest.approx(1 / 6) and m["FPR@0.05"].value == pytest.approx(2 / 6)
@@ -70,8 +73,8 @@ def test_detection_metrics_on_hand_made_episodes() -> None:
 
 def test_auroc_interval_is_seeded_and_empty_without_attacks() -> None:
     rng = np.random.default_rng(0)
-    clean = [Scored(rng.normal(size=10), np.zeros(10, bool)) for _ in range(8)]
-    hit = [Scored(rng.normal(2.0, 1.0, size=10), np.ones(10, bool)) for _ in range(8)]
-    a, b = auroc_estimate(hit, clean), auroc_estimate(hit, clean)
+    clean = [Scored(scores=rng.normal(size=10), attacked=np.zeros(10, bool)) for _ in range(8)]
+    hit = [Scored(scores=rng.normal(2.0, 1.0, size=10), attacked=np.ones(10, bool)) for _ in range(8)]
+    a, b = auroc_estimate(attacked=hit, clean=clean), auroc_estimate(attacked=hit, clean=clean)
     assert a == b and 0.8 < a.value <= 1.0 and a.low < a.value < a.high
-    assert auroc_estimate(clean, clean).n == 0
+    assert auroc_estimate(attacked=clean, clean=clean).n == 0

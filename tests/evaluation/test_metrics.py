@@ -86,7 +86,7 @@ def test_sample_mean_of_nothing_is_nan() -> None:
 
 
 def test_estimate_serialises_and_prints() -> None:
-    e = Estimate(0.5, 0.1, 0.25, 0.75, 8)
+    e = Estimate(value=0.5, std=0.1, low=0.25, high=0.75, n=8)
     assert e.to_dict() == {"value": 0.5, "std": 0.1, "low": 0.25, "high": 0.75, "n": 8}
     assert str(e) == "0.500 [0.250, 0.750]"
 
@@ -141,9 +141,11 @@ def test_record_to_dict() -> None:
 def test_attack_efficiency_is_eq_11() -> None:
     from robustdrive.evaluation import attack_efficiency
 
-    assert attack_efficiency([True, True, False, True], [2, 4, 0, 2]) == pytest.approx(0.75 * math.exp(-0.1))
-    assert attack_efficiency([True], [0]) == 1.0
-    assert math.isnan(attack_efficiency([], []))
+    assert attack_efficiency(collisions=[True, True, False, True], attacks=[2, 4, 0, 2]) == pytest.approx(
+        0.75 * math.exp(-0.1)
+    )
+    assert attack_efficiency(collisions=[True], attacks=[0]) == 1.0
+    assert math.isnan(attack_efficiency(collisions=[], attacks=[]))
 
 
 def test_attack_metrics_carry_ana_and_ae_with_intervals() -> None:

@@ -47,12 +47,12 @@ class CountingEnv(gym.Env):
 
 def test_run_episode_records_what_happened() -> None:
     env = CountingEnv()
-    r = run_episode(env, AlwaysGoDriver(), seed=2)
+    r = run_episode(env, policy=AlwaysGoDriver(), seed=2)
     assert env.seeds == [2]
     assert (r.seed, r.steps, r.episode_return) == (2, 4, 4.0)
     assert (r.collision, r.success, r.collision_source, r.sumo_seed) == (False, True, None, 102)
     assert r.mean_speed == pytest.approx(np.mean([3, 4, 5, 6]))
-    crash = run_episode(env, AlwaysGoDriver(), seed=5)
+    crash = run_episode(env, policy=AlwaysGoDriver(), seed=5)
     assert (crash.steps, crash.episode_return, crash.collision, crash.success) == (3, 1.0, True, False)
     assert crash.collision_source == "footprint"
     assert all(np.array_equal(a, [1.0]) for a in env.actions)

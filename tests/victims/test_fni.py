@@ -59,11 +59,13 @@ def agent() -> FNI:
 
 def test_cost_buffer_labels_each_transition_from_its_info() -> None:
     space = gym.spaces.Box(0.0, 1.0, shape=(2,), dtype=np.float32)
-    buffer = CostReplayBuffer(50, space, DangerEnv.action_space, device="cpu")
+    buffer = CostReplayBuffer(
+        buffer_size=50, observation_space=space, action_space=DangerEnv.action_space, device="cpu"
+    )
     for i in range(30):
         obs = np.full((1, 2), i / 30, dtype=np.float32)
-        buffer.add(obs, obs, np.zeros((1, 1)), np.array([i]), np.array([i % 3 == 0]),
-                   [{"collision": i % 3 == 0}])  # fmt: skip
+        buffer.add(obs=obs, next_obs=obs, action=np.zeros((1, 1)), reward=np.array([i]),
+                   done=np.array([i % 3 == 0]), infos=[{"collision": i % 3 == 0}])  # fmt: skip
     batch = buffer.sample_costs(64)
     np.testing.assert_array_equal(batch.costs.numpy(), (batch.rewards.numpy() % 3 == 0).astype(np.float32))
     assert batch.costs.sum() > 0
