@@ -98,13 +98,37 @@ def test_clipping_ends_the_adversary_episode_when_the_budget_is_spent(
         env.step(ALWAYS)
 
 
+def rewards_and_last_info(env: AdversaryEnv, seed: int) -> tuple[list[float], dict[str, Any]]:
+    """The adversary's reward of each step of ALWAYS (attack, brake) to the end of its episode, and the
+    last step's info."""
+    env.reset(seed=seed)
+    rewards = []
+    while True:
+        _, reward, terminated, truncated, info = env.step(ALWAYS)
+        rewards.append(float(reward))
+        if terminated or truncated:
+            return rewards, info
+
+
 def test_playout_runs_the_episode_to_its_end_and_pays_a_later_collision(
-    make_adv: Callable[..., AdversaryEnv],
+    make_adv: Callable[..., AdversaryEnv], ppo: Any
 ) -> None:
+    """Γ = 2 braking lures at steps 0 and 1. Seed 15: ppo-paper gets through unattacked, but lured it
+    crashes many steps after the budget is spent; seed 0: it gets through lured too."""
     env = make_adv(budget=2, clip=True, playout=True)
-    infos, _ = drive(env, 1)
-    record = infos[-1]["episode_record"]
-    assert len(infos) == 3 and record.steps > 2 and record.attacks == 2
+    assert not run_episode(env.env, policy=ppo, seed=15).collision
+    rewards, info = rewards_and_last_info(env, 15)
+    assert rewards == [0.0, 1.0]  # two decisions; the clipping step pays the collision of the play-out
+    record = info["episode_record"]
+    assert record.attacks == 2 and record.collision and not info["clipped"]
+    assert record.steps > 2 and not record.trace[-1].attacked  # the crash came in the unattacked play-out
+    # Clipped without the play-out, the same episode ends at the clipping step and earns nothing.
+    rewards, info = rewards_and_last_info(make_adv(budget=2, clip=True), 15)
+    assert rewards == [0.0, 0.0] and info["clipped"] and "episode_record" not in info
+    rewards, info = rewards_and_last_info(env, 0)
+    assert rewards == [0.0, 0.0]
+    record = info["episode_record"]
+    assert record.attacks == 2 and record.steps > 2 and record.success and not record.collision
 
 
 def test_unlimited_attacks_every_step(make_adv: Callable[..., AdversaryEnv]) -> None:
