@@ -13,7 +13,6 @@ from robustdrive.envs.drivers import (
     RandomDriver,
 )
 from robustdrive.envs.observation import Approach
-from robustdrive.evaluation.rollout import Policy
 
 BETA, V_MAX = 7.6, 15.0
 
@@ -33,10 +32,14 @@ def extended_obs(v: float, to_conflict: float, lanes: list[tuple[float, float] |
     return obs
 
 
-def test_registry_and_protocol() -> None:
+def test_registry_and_each_driver_acts_in_the_envs_action_space(make_env) -> None:
     assert {"always-go": AlwaysGoDriver, "cautious": GapAcceptingDriver, "random": RandomDriver} == DRIVERS
+    env = make_env(observation="extended")  # LeftTurn-v1's spaces (SUMO does not start before a reset)
+    obs = extended_obs(5.0, 40.0, [None, (60.0, 10.0), None])
+    assert env.observation_space.contains(obs)
     for cls in DRIVERS.values():
-        assert isinstance(cls(), Policy)
+        action = cls().act(obs)
+        assert action.dtype == np.float32 and env.action_space.contains(action), (cls, action)
 
 
 def test_always_go_is_full_throttle() -> None:

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from robustdrive.envs.drivers import AlwaysGoDriver
-from robustdrive.evaluation import Policy, rollout
+from robustdrive.evaluation import rollout
 from robustdrive.evaluation.rollout import run_episode
 
 
@@ -70,15 +70,6 @@ def test_rollout_uses_consecutive_seeds_and_the_progress_wrapper() -> None:
     records = rollout(env, AlwaysGoDriver(), episodes=3, seed=7, progress=progress)
     assert [r.seed for r in records] == [7, 8, 9] == env.seeds == wrapped
     assert [r.collision for r in records] == [True, False, True]
-
-
-def test_policy_protocol_is_structural() -> None:
-    class Constant:
-        def act(self, obs: np.ndarray) -> np.ndarray:
-            return np.zeros(1)
-
-    assert isinstance(Constant(), Policy)
-    assert not isinstance(object(), Policy)
 
 
 def test_rollout_in_sumo_matches_the_env(env, always_go_episodes) -> None:
