@@ -9,6 +9,7 @@ from __future__ import annotations
 import os
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -190,3 +191,50 @@ def cautious_episodes(robustdrive_cache: Any) -> dict[int, Episode]:
         return {s: play(env, s, driver.act) for s in SCAN_SEEDS[:10]}
     finally:
         env.close()
+
+
+# ------------------------------------------------------------------------------- figures
+@dataclass
+class Drawn:
+    """What a PNG shows: the fraction of its pixels that are not background, and how many pixels of each
+    of matplotlib's default cycle colours (``C0``, ``C1``, ...) it has (the data: bars, lines, markers)."""
+
+    ink: float
+    cycle_pixels: list[int]
+
+
+def png_content(path: Any) -> Drawn:
+    """Decode the PNG at ``path`` (after checking it is one) and measure what it shows."""
+    import matplotlib.image
+    from matplotlib import colors
+
+    assert path is not None and Path(path).is_file(), path
+    assert Path(path).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    rgb = np.asarray(matplotlib.image.imread(path), dtype=np.float64)[..., :3]
+    ink = float(np.any(rgb < 0.9, axis=-1).mean())
+    cycle = [np.array(colors.to_rgb(f"C{i}")) for i in range(4)]
+    pixels = [int(np.all(np.abs(rgb - c) < 0.04, axis=-1).sum()) for c in cycle]
+    return Drawn(ink, pixels)
+
+
+@pytest.fixture(scope="session")
+def drawn_png() -> Callable[[Any], Drawn]:
+    """The :func:`png_content` helper, for test modules."""
+    return png_content
+
+
+@pytest.fixture
+def saved_figures(monkeypatch: pytest.MonkeyPatch) -> list[Any]:
+    """Every matplotlib Figure saved while the test runs, in order (their artists stay inspectable after
+    the code under test closes them)."""
+    from matplotlib.figure import Figure
+
+    saved: list[Any] = []
+    original = Figure.savefig
+
+    def savefig(self: Any, *args: Any, **kwargs: Any) -> Any:
+        saved.append(self)
+        return original(self, *args, **kwargs)
+
+    monkeypatch.setattr(Figure, "savefig", savefig)
+    return saved

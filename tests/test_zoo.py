@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import csv
+import io
+
+import numpy as np
 import pytest
 
 from robustdrive import zoo
@@ -35,14 +39,31 @@ def test_unknown_zoo_name_lists_the_available_ones() -> None:
         load_victim("zoo:no-such-victim")
 
 
-def test_the_zoo_figures_render_from_the_recorded_curves(tmp_path) -> None:
+def test_the_zoo_figures_render_from_the_recorded_curves(tmp_path, saved_figures, drawn_png) -> None:
+    """Each figure draws, in both panels (SR, CR), one line a zoo victim with that recorded curve."""
     from robustdrive.plots import zoo_imitation_curves, zoo_learning_curves
 
     imitated = [n for n in zoo.available() if zoo.metadata(n).get("imitation")]
     assert imitated, "the yielding victims record their DAgger rounds"
-    for draw, name in ((zoo_learning_curves, "curves.png"), (zoo_imitation_curves, "imitation.png")):
-        out = draw(tmp_path / name)
-        assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and out.stat().st_size > 10_000
+    figures = ((zoo_learning_curves, "curves.png", "curve", "timesteps"),
+               (zoo_imitation_curves, "imitation.png", "imitation", "round"))  # fmt: skip
+    for draw, name, key, x in figures:
+        recorded = {n: rows for n in zoo.available()
+                    if (rows := list(csv.DictReader(io.StringIO(zoo.metadata(n).get(key, "")))))}  # fmt: skip
+        assert len(recorded) >= 2, key
+        drawn = drawn_png(draw(tmp_path / name))
+        # Victims with the same curve hide each other's line: at least two of the line colours show.
+        assert drawn.ink > 0.02 and sum(n >= 100 for n in drawn.cycle_pixels) >= 2, (name, drawn)
+        sr, cr = saved_figures.pop().axes
+        for ax, metric in ((sr, "SR"), (cr, "CR")):
+            lines = {line.get_label(): line for line in ax.get_lines()}
+            assert set(lines) == {f"zoo:{n}" for n in recorded}, (name, metric)
+            for n, rows in recorded.items():
+                line = lines[f"zoo:{n}"]
+                np.testing.assert_allclose(np.asarray(line.get_xdata(), float), [int(r[x]) for r in rows])
+                np.testing.assert_allclose(
+                    np.asarray(line.get_ydata(), float), [float(r[metric]) for r in rows]
+                )
 
 
 def test_zoo_list_shows_each_victims_recorded_rates(capsys) -> None:

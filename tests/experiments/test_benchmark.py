@@ -128,7 +128,9 @@ def test_ray_executor_gives_the_local_results(reference: tuple[Path, dict[str, A
     assert _results(tmp_path / "ray") == results
 
 
-def test_report_has_every_metric_with_its_spread(reference: tuple[Path, dict[str, Any]]) -> None:
+def test_report_has_every_metric_with_its_spread(
+    reference: tuple[Path, dict[str, Any]], saved_figures: list[Any], drawn_png: Any
+) -> None:
     run, _ = reference
     paths = write_report(run)
     md = (run / "report" / "report.md").read_text()
@@ -145,6 +147,11 @@ def test_report_has_every_metric_with_its_spread(reference: tuple[Path, dict[str
     ra_cr = entries[("RA FGSM", "CR")]
     assert f"{ra_cr['mean']:.2f} [{ra_cr['low']:.2f}, {ra_cr['high']:.2f}]" in md
     assert (run / "report" / "fig3.png") in paths
+    assert drawn_png(run / "report" / "fig3.png").ink > 0.02
+    (fig3,) = saved_figures  # one bar an axes (one victim, one "Ours" column) at the report's mean
+    assert [[p.get_height() for p in ax.patches] for ax in fig3.axes] == [
+        [pytest.approx(entries[("Ours FGSM", metric)]["mean"])] for metric in ("CR", "ANA")
+    ]
     csv_lines = (run / "report" / "report.csv").read_text().splitlines()
     assert (
         csv_lines[0].startswith("row,column,metric,mean,sd_seeds,low,high")
