@@ -62,7 +62,9 @@ class BufferSize(BaseCallback):
         return True
 
 
-@pytest.mark.parametrize("algo", ["ppo", "sac", "fni"])
+@pytest.mark.parametrize(
+    "algo", ["ppo", pytest.param("sac", marks=pytest.mark.slow), pytest.param("fni", marks=pytest.mark.slow)]
+)
 def test_interrupted_run_resumes_to_its_total_timesteps(tmp_path: Path, algo: str) -> None:
     with pytest.raises(TrainingInterrupted) as stop:
         train_victim(_config(algo), tmp_path, command="test", callback=StopAt(230))
@@ -92,6 +94,7 @@ def test_interrupted_run_resumes_to_its_total_timesteps(tmp_path: Path, algo: st
     assert len(list((run / "tb").iterdir())) == 1  # the resumed run logs into the same tensorboard run
 
 
+@pytest.mark.slow  # learning: two SAC trainings (~13 s)
 def test_periodic_checkpoints_leave_training_unchanged(tmp_path: Path) -> None:
     """Checkpointing reads the model and buffer only: the same seed trains the same weights."""
     weights = []
@@ -155,6 +158,7 @@ class Demonstrations(BaseCallback):
         return True
 
 
+@pytest.mark.slow  # learning: a DAgger clone, an FNI fine-tune, interrupted and resumed (~12 s)
 def test_a_resumed_fni_fine_tune_gets_dagger_labels_back_for_its_behaviour_term(
     tmp_path: Path, small_dagger_config: Any
 ) -> None:

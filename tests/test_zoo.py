@@ -21,7 +21,14 @@ def test_every_zoo_entry_ships_a_checkpoint_and_metadata() -> None:
         assert meta["clean"]["episodes"] == 100 and meta["config"]["algo"] == zoo.entries()[name]["algo"]
 
 
-@pytest.mark.parametrize("name", sorted(zoo.entries()))
+#: The zoo victim whose recorded SR the default run checks (the README's); the others are ``slow``
+#: (100 seeded episodes each, ~17 s on 2 cores).
+QUICK_ZOO = "ppo-paper"
+
+
+@pytest.mark.parametrize(
+    "name", [n if n == QUICK_ZOO else pytest.param(n, marks=pytest.mark.slow) for n in sorted(zoo.entries())]
+)
 def test_zoo_victim_reaches_its_recorded_success_rate(name: str) -> None:
     meta = zoo.metadata(name)
     victim = load_victim(f"zoo:{name}")

@@ -40,6 +40,7 @@ def test_sparse_run_writes_its_folder_and_a_rerun_resumes(tmp_path: Path) -> Non
         run_attack(other, tmp_path / "mismatch", adversary=out / "adversary.zip")
 
 
+@pytest.mark.slow  # learning: 4,096 PPO steps of the adversary (~40 s)
 def test_a_short_training_raises_the_collision_rate_above_no_attack(tmp_path: Path) -> None:
     """AMA against the yielding gap driver: 4,096 steps, play-out credit, a switch that starts mostly off.
 

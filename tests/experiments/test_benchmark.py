@@ -87,6 +87,7 @@ def test_resume_inside_a_cell_reuses_its_finished_episodes(
     assert _results(tmp_path / "run") == results
 
 
+@pytest.mark.slow  # the tiny grid twice more, in subprocesses (~16 s)
 def test_kill_9_between_cells_loses_nothing_finished(
     reference: tuple[Path, dict[str, Any]], tmp_path: Path
 ) -> None:
@@ -120,6 +121,7 @@ def test_kill_9_between_cells_loses_nothing_finished(
     assert _results(run) == results
 
 
+@pytest.mark.slow  # Ray start-up and the tiny grid again (~30 s)
 @pytest.mark.timeout(600)  # Ray's workers run at nice 15: slow whenever anything else shares the cores
 def test_ray_executor_gives_the_local_results(reference: tuple[Path, dict[str, Any]], tmp_path: Path) -> None:
     pytest.importorskip("ray", reason="the Ray executor is tested where robustdrive[ray] is installed")

@@ -137,6 +137,7 @@ def _safe_mean_action(model: FNI) -> float:
         return float(model.actor(PROBE_OBS[1:2], deterministic=True))
 
 
+@pytest.mark.slow  # learning: two FNI trainings (~8 s)
 def test_the_behaviour_term_keeps_the_actor_near_its_demonstrations() -> None:
     """Alone, this FNI ends far from the demonstrated +0.5 on a safe state (its fear of the unknown brakes
     it); the behaviour term holds the actor near the demonstrations while the critics and the fear learn."""

@@ -196,6 +196,7 @@ def test_a_dagger_config_trains_a_clone_that_loads_as_a_victim(
     assert json.loads((run / "metrics.json").read_text())["episodes"] == 2
 
 
+@pytest.mark.slow  # learning: a DAgger clone, then two PPO fine-tunes (~6 s)
 def test_a_frozen_actor_keeps_the_clone_while_the_value_function_learns(
     tmp_path: Path, small_dagger_config: Any
 ) -> None:
