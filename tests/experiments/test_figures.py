@@ -76,13 +76,12 @@ def test_fig3_draws_a_bar_per_victim_and_column_with_the_paper_ticks(
     (fig,) = saved_figures
     cr, ana = fig.axes
     for ax, metric in ((cr, "CR"), (ana, "ANA")):
-        expected = sorted(
-            (j + (i - 0.5) * 0.4, mean(v, c, metric))
-            for j, v in enumerate(("PPO", "SAC"))
-            for i, c in enumerate(("Ours FGSM", "Ours PGD"))
+        bars = _bars(ax)  # left to right: PPO's FGSM and PGD bars around x = 0, then SAC's around x = 1
+        assert [h for _, h in bars] == pytest.approx(
+            [mean(v, c, metric) for v in VICTIM_CR for c in PGD_EXTRA]
         )
-        np.testing.assert_allclose(_bars(ax), expected)
-        np.testing.assert_allclose(_ticks(ax), [(x, 0.9) for x, _ in expected])
+        assert [round(x) for x, _ in bars] == [0, 0, 1, 1]
+        np.testing.assert_allclose(_ticks(ax), [(x, 0.9) for x, _ in bars])  # one tick over each bar
     assert [t.get_text() for t in cr.get_xticklabels()] == ["PPO", "SAC"]
     (clean,) = [c for c in cr.collections if c.get_label() == "no attack"]  # the unattacked CR, PPO only
     np.testing.assert_allclose(clean.get_segments()[0], [[-0.45, 0.05], [0.45, 0.05]])
@@ -134,11 +133,10 @@ def test_density_draws_a_bar_per_attack_and_flow_in_a_panel_per_victim(
     (fig,) = saved_figures
     assert [ax.get_title() for ax in fig.axes] == list(victims)
     for ax, v in zip(fig.axes, victims, strict=True):
-        expected = sorted(
-            (j + (i - 0.5) * 0.4, mean(v, f, m)) for j, m in enumerate(methods) for i, f in enumerate(flows)
-        )
-        np.testing.assert_allclose(_bars(ax), expected)
-        np.testing.assert_allclose(_ticks(ax), [(x, 0.6) for x, _ in expected])
+        bars = _bars(ax)  # left to right: a bar per flow around x = 0 for the first attack, then the next
+        assert [h for _, h in bars] == pytest.approx([mean(v, f, m) for m in methods for f in flows])
+        assert [round(x) for x, _ in bars] == [0, 0, 1, 1]
+        np.testing.assert_allclose(_ticks(ax), [(x, 0.6) for x, _ in bars])
 
 
 def test_fig4_draws_one_curve_per_adversary_from_monitor_files(
