@@ -33,7 +33,9 @@ def make_adv(make_env: Callable[..., Any], ppo: Any) -> Iterator[Callable[..., A
     def make(victim: Any = ppo, observation: str = "paper", **config: Any) -> AdversaryEnv:
         if not base:
             base.append(make_env(observation=observation))
-        return AdversaryEnv(base[0], victim, fgsm(epsilon=EPS), AdversaryConfig(**config))
+        return AdversaryEnv(
+            base[0], victim=victim, generator=fgsm(epsilon=EPS), config=AdversaryConfig(**config)
+        )
 
     yield make
 
@@ -57,14 +59,15 @@ def test_no_attack_replays_the_plain_rollout_step_for_step(
 ) -> None:
     env = make_adv(budget=3, clip=False)
     for seed in (0, 3):
-        attacked = run_attacked_episode(env, NoAttack(), seed)
-        plain = run_episode(env.env, ppo, seed)
+        attacked = run_attacked_episode(env, policy=NoAttack(), seed=seed)
+        plain = run_episode(env.env, policy=ppo, seed=seed)
         assert attacked.attacks == 0
         assert (attacked.steps, attacked.episode_return, attacked.collision, attacked.mean_speed) == (
             plain.steps, plain.episode_return, plain.collision, plain.mean_speed,
         )  # fmt: skip
-        again = run_attacked_episode(env, Schedule(2, 3, np.array([-1.0])), seed)
-        assert again == run_attacked_episode(env, Schedule(2, 3, np.array([-1.0])), seed)
+        first, second = (Schedule(start=2, length=3, lure=np.array([-1.0])) for _ in range(2))
+        again = run_attacked_episode(env, policy=first, seed=seed)
+        assert again == run_attacked_episode(env, policy=second, seed=seed)
         assert [t.step for t in again.trace if t.attacked] == [2, 3, 4][: max(0, again.steps - 2)]
 
 
@@ -95,13 +98,37 @@ def test_clipping_ends_the_adversary_episode_when_the_budget_is_spent(
         env.step(ALWAYS)
 
 
+def rewards_and_last_info(env: AdversaryEnv, seed: int) -> tuple[list[float], dict[str, Any]]:
+    """The adversary's reward of each step of ALWAYS (attack, brake) to the end of its episode, and the
+    last step's info."""
+    env.reset(seed=seed)
+    rewards = []
+    while True:
+        _, reward, terminated, truncated, info = env.step(ALWAYS)
+        rewards.append(float(reward))
+        if terminated or truncated:
+            return rewards, info
+
+
 def test_playout_runs_the_episode_to_its_end_and_pays_a_later_collision(
-    make_adv: Callable[..., AdversaryEnv],
+    make_adv: Callable[..., AdversaryEnv], ppo: Any
 ) -> None:
+    """Γ = 2 braking lures at steps 0 and 1. Seed 15: ppo-paper gets through unattacked, but lured it
+    crashes many steps after the budget is spent; seed 0: it gets through lured too."""
     env = make_adv(budget=2, clip=True, playout=True)
-    infos, _ = drive(env, 1)
-    record = infos[-1]["episode_record"]
-    assert len(infos) == 3 and record.steps > 2 and record.attacks == 2
+    assert not run_episode(env.env, policy=ppo, seed=15).collision
+    rewards, info = rewards_and_last_info(env, 15)
+    assert rewards == [0.0, 1.0]  # two decisions; the clipping step pays the collision of the play-out
+    record = info["episode_record"]
+    assert record.attacks == 2 and record.collision and not info["clipped"]
+    assert record.steps > 2 and not record.trace[-1].attacked  # the crash came in the unattacked play-out
+    # Clipped without the play-out, the same episode ends at the clipping step and earns nothing.
+    rewards, info = rewards_and_last_info(make_adv(budget=2, clip=True), 15)
+    assert rewards == [0.0, 0.0] and info["clipped"] and "episode_record" not in info
+    rewards, info = rewards_and_last_info(env, 0)
+    assert rewards == [0.0, 0.0]
+    record = info["episode_record"]
+    assert record.attacks == 2 and record.steps > 2 and record.success and not record.collision
 
 
 def test_unlimited_attacks_every_step(make_adv: Callable[..., AdversaryEnv]) -> None:
@@ -137,14 +164,14 @@ def test_action_modification_executes_the_lure(make_adv: Callable[..., Adversary
 
 def test_hindsight_is_at_least_the_timed_rule_on_the_same_seeds(make_env: Callable[..., Any]) -> None:
     """Against the yielding gap driver (obs-only, LeftTurn-v2), forced actions, Γ = 2."""
-    env = AdversaryEnv(make_env(observation="extended2"), GapAcceptingDriver(), None,
-                       AdversaryConfig(budget=2, mode="force", clip=False))  # fmt: skip
+    env = AdversaryEnv(make_env(observation="extended2"), victim=GapAcceptingDriver(), generator=None,
+                       config=AdversaryConfig(budget=2, mode="force", clip=False))  # fmt: skip
     settings = AttackSettings(attack="hindsight", budget=2, force=True, hindsight_lengths=(1, 2))
     oracle, timed = Hindsight(), BrakeTimed(np.ones(1, dtype=np.float32))
     hits = {"oracle": 0, "timed": 0}
     for seed in range(3):
-        rule = run_attacked_episode(env, timed, seed)
-        best = oracle.evaluate_episode(settings, env, NoAttack(), seed)
+        rule = run_attacked_episode(env, policy=timed, seed=seed)
+        best = oracle.evaluate_episode(settings, env=env, policy=NoAttack(), seed=seed)
         hits["timed"] += rule.collision
         hits["oracle"] += best.collision
         assert best.collision >= rule.collision

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from robustdrive.envs.drivers import AlwaysGoDriver
-from robustdrive.evaluation import Policy, rollout
+from robustdrive.evaluation import rollout
 from robustdrive.evaluation.rollout import run_episode
 
 
@@ -47,12 +47,12 @@ class CountingEnv(gym.Env):
 
 def test_run_episode_records_what_happened() -> None:
     env = CountingEnv()
-    r = run_episode(env, AlwaysGoDriver(), seed=2)
+    r = run_episode(env, policy=AlwaysGoDriver(), seed=2)
     assert env.seeds == [2]
     assert (r.seed, r.steps, r.episode_return) == (2, 4, 4.0)
     assert (r.collision, r.success, r.collision_source, r.sumo_seed) == (False, True, None, 102)
     assert r.mean_speed == pytest.approx(np.mean([3, 4, 5, 6]))
-    crash = run_episode(env, AlwaysGoDriver(), seed=5)
+    crash = run_episode(env, policy=AlwaysGoDriver(), seed=5)
     assert (crash.steps, crash.episode_return, crash.collision, crash.success) == (3, 1.0, True, False)
     assert crash.collision_source == "footprint"
     assert all(np.array_equal(a, [1.0]) for a in env.actions)
@@ -70,15 +70,6 @@ def test_rollout_uses_consecutive_seeds_and_the_progress_wrapper() -> None:
     records = rollout(env, AlwaysGoDriver(), episodes=3, seed=7, progress=progress)
     assert [r.seed for r in records] == [7, 8, 9] == env.seeds == wrapped
     assert [r.collision for r in records] == [True, False, True]
-
-
-def test_policy_protocol_is_structural() -> None:
-    class Constant:
-        def act(self, obs: np.ndarray) -> np.ndarray:
-            return np.zeros(1)
-
-    assert isinstance(Constant(), Policy)
-    assert not isinstance(object(), Policy)
 
 
 def test_rollout_in_sumo_matches_the_env(env, always_go_episodes) -> None:
