@@ -82,11 +82,11 @@ def open_run(
     if path.is_file():
         previous = yaml.safe_load(path.read_text()) or {}
         keys = list(identity) if identity is not None else sorted(set(previous) | set(config))
-        differ = [k for k in keys if previous.get(k) != config.get(k)]
+        differ = [f"{k}: {previous.get(k)!r} there, {config.get(k)!r} here" for k in keys
+                  if previous.get(k) != config.get(k)]  # fmt: skip
         if differ:
             raise ValueError(
-                f"{out} holds a run with other settings ({', '.join(differ)} differ); "
-                "pass a new --out or delete it"
+                f"{out} holds a run with other settings ({'; '.join(differ)}); pass a new --out or delete it"
             )
     atomic_write_text(path, yaml.safe_dump(config, sort_keys=False))
     history = (out / COMMAND).read_text() if (out / COMMAND).is_file() else ""

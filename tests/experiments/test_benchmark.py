@@ -178,7 +178,7 @@ def test_report_with_two_replicates_shows_the_spread_over_seeds(tmp_path: Path) 
 
 def test_a_folder_of_another_experiment_is_refused(reference: tuple[Path, dict[str, Any]]) -> None:
     run, _ = reference
-    with pytest.raises(ValueError, match="holds experiment 'tiny'"):
+    with pytest.raises(ValueError, match="holds a run with other settings \\(name: 'tiny' there"):
         run_benchmark(Experiment.from_dict({**TINY, "name": "other"}), run, workers=1)
 
 
