@@ -23,7 +23,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     os.environ.setdefault("OMP_NUM_THREADS", "1")
 
-    from robustdrive.training import load_victim_config, train_victim
+    from robustdrive.victims.training import load_victim_config, train_victim
 
     rows = []
     with tempfile.TemporaryDirectory() as tmp:

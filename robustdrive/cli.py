@@ -259,7 +259,12 @@ def cmd_train_victim(args: argparse.Namespace) -> int:
     import logging
     import shlex
 
-    from robustdrive.training import TrainingInterrupted, load_victim_config, resume_victim, train_victim
+    from robustdrive.victims.training import (
+        TrainingInterrupted,
+        load_victim_config,
+        resume_victim,
+        train_victim,
+    )
 
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     try:
@@ -302,8 +307,10 @@ def cmd_zoo(args: argparse.Namespace) -> int:
     from robustdrive import zoo
 
     if args.zoo_command == "build":
+        from robustdrive.zoo.builder import build  # trains: SB3 and the training loop
+
         logging.basicConfig(level=logging.INFO, format="%(message)s")
-        built = zoo.build(args.only, Path(args.runs))
+        built = build(args.only, Path(args.runs))
         print(f"built {', '.join(built)} into {zoo.zoo_dir()}")
         return 0
     for name, entry in zoo.entries().items():

@@ -83,7 +83,7 @@ def small_dagger_config() -> Callable[..., Any]:
     other keyword arguments replace top-level fields, ``hyperparams`` is merged into the config's."""
     from importlib import resources
 
-    from robustdrive.training import VictimConfig, load_victim_config
+    from robustdrive.victims.training import VictimConfig, load_victim_config
 
     def make(algo: str, rounds: int = 0, hyperparams: dict[str, Any] | None = None, **fields: Any) -> Any:
         path = resources.files("robustdrive.configs").joinpath(f"victims/{algo}-dagger.yaml")

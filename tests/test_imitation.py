@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from robustdrive.envs import LeftTurnEnv
-from robustdrive.imitation import DaggerConfig, dagger, fit, jitter, learner
+from robustdrive.victims.imitation import DaggerConfig, dagger, fit, jitter, learner
 
 
 def _model(algo: str, env: LeftTurnEnv):
@@ -75,7 +75,7 @@ def test_dagger_aggregates_labels_over_rounds(env: LeftTurnEnv) -> None:
 
 
 def test_only_the_last_round_fits_for_final_gradient_steps(env: LeftTurnEnv, monkeypatch) -> None:
-    from robustdrive import imitation
+    from robustdrive.victims import imitation
 
     steps: list[int] = []
     real = imitation.fit

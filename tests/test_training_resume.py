@@ -12,7 +12,8 @@ import torch
 from stable_baselines3.common.callbacks import BaseCallback
 
 from robustdrive import cli
-from robustdrive.training import (
+from robustdrive.victims import inspect_sb3
+from robustdrive.victims.training import (
     CHECKPOINT,
     DEMONSTRATIONS,
     TrainingInterrupted,
@@ -21,7 +22,6 @@ from robustdrive.training import (
     resume_victim,
     train_victim,
 )
-from robustdrive.victims import inspect_sb3
 
 #: Small settings per algorithm (PPO learns from whole rollouts: 60 steps, 5 of them in 300).
 FAST = {
@@ -134,7 +134,7 @@ def test_what_cannot_be_resumed_is_one_line(tmp_path: Path, capsys: pytest.Captu
 def test_ctrl_c_in_the_cli_prints_how_to_resume(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    import robustdrive.training as training
+    import robustdrive.victims.training as training
 
     def interrupted(config: VictimConfig, root: Path, **_: Any) -> Path:
         raise TrainingInterrupted(root / "my run", 1234)

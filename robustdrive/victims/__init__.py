@@ -13,6 +13,9 @@ import gymnasium as gym
 import numpy as np
 import torch
 
+from robustdrive import zoo
+from robustdrive.envs import ENV_IDS
+from robustdrive.envs.observation import bounds
 from robustdrive.victims.sb3 import SB3Victim, UnsafeCheckpointError, inspect_sb3, load_sb3
 
 
@@ -38,8 +41,6 @@ DRIVER_PREFIX = "driver:"
 
 def checkpoint_path(spec: str | Path) -> Path:
     """The checkpoint file of ``zoo:NAME`` or a path, or a one-line error naming the fix."""
-    from robustdrive import zoo
-
     path = zoo.resolve(str(spec)) if str(spec).startswith(zoo.PREFIX) else Path(spec)
     if not path.is_file():
         raise FileNotFoundError(
@@ -72,9 +73,6 @@ def env_for_checkpoint(victim_path: str | Path, env: str | None = None, trust: b
         if trust:
             return "robustdrive/LeftTurn-v0"
         raise
-    from robustdrive.envs import ENV_IDS
-    from robustdrive.envs.observation import bounds
-
     by_size = {bounds(obs, 3)[0].shape: env_id for env_id, obs in ENV_IDS.items()}
     if shape not in by_size:
         raise ValueError(

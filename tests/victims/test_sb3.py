@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 import torch
 
-from robustdrive.training import load_victim_config, train_victim
 from robustdrive.victims import SB3Victim, UnsafeCheckpointError, check_spaces, inspect_sb3, load_victim
+from robustdrive.victims.training import load_victim_config, train_victim
 
 
 @pytest.fixture(scope="module")
@@ -226,7 +226,7 @@ def test_a_bad_imitation_key_or_activation_is_one_line() -> None:
         load_victim_config("ppo", timesteps=0)
     with pytest.raises(ValueError, match="bc_weight needs demonstrations: add an imitation: section"):
         load_victim_config("fni", hyperparams={"bc_weight": 1.0})
-    from robustdrive.training import _hyperparams
+    from robustdrive.victims.training import _hyperparams
 
     with pytest.raises(ValueError, match="unknown activation_fn 'Relu'; choose one of"):
         _hyperparams({"policy_kwargs": {"activation_fn": "Relu"}})

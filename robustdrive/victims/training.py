@@ -29,22 +29,28 @@ import time
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
+import torch
 import yaml
+from stable_baselines3 import PPO, SAC, TD3
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
+from stable_baselines3.common.vec_env import SubprocVecEnv
 
 from robustdrive import seeds
 from robustdrive.config import check_keys
+from robustdrive.envs.vec_env import make_vec_env
 from robustdrive.evaluation import episode_metrics
 from robustdrive.evaluation.rollout import run_episode_vec
 from robustdrive.io import atomic_write, atomic_write_text, fsync_file
 from robustdrive.runs import open_run, run_metadata
-
-if TYPE_CHECKING:  # stable-baselines3 pulls in torch: import it only when training
-    from stable_baselines3.common.base_class import BaseAlgorithm
-    from stable_baselines3.common.buffers import ReplayBuffer
-    from stable_baselines3.common.callbacks import BaseCallback
+from robustdrive.victims.fni import FNI
+from robustdrive.victims.imitation import DaggerConfig, actor_parameters, dagger
+from robustdrive.victims.sb3 import ACTIVATIONS
 
 log = logging.getLogger(__name__)
 
@@ -80,7 +86,7 @@ class VictimConfig:
     curve_episodes: int = 20
     #: Training steps between two resumable checkpoints (0: only when interrupted and at the end).
     checkpoint_every: int = 2_000
-    #: DAgger from the scripted gap driver before RL (:class:`robustdrive.imitation.DaggerConfig`
+    #: DAgger from the scripted gap driver before RL (:class:`robustdrive.victims.imitation.DaggerConfig`
     #: fields); empty: RL from scratch. The paper's reward stays the RL reward and the evaluation metric.
     imitation: dict[str, Any] = field(default_factory=dict)
     #: RL steps during which the actor stays frozen and only the critics learn: an imitated actor would
@@ -93,8 +99,6 @@ class VictimConfig:
         if self.timesteps < (0 if self.imitation else 1):
             raise ValueError("timesteps must be >= 1 (>= 0 after imitation)")
         if self.imitation:
-            from robustdrive.imitation import DaggerConfig
-
             check_keys(DaggerConfig, self.imitation, "imitation")
         elif self.hyperparams.get("bc_weight"):
             raise ValueError("hyperparams.bc_weight needs demonstrations: add an imitation: section")
@@ -138,10 +142,6 @@ def new_run_dir(root: Path, config: VictimConfig) -> Path:
 
 def subprocess_env(env_id: str, scenario: str) -> Any:
     """One env in its own process, for evaluating a policy that lives (and trains) in this one."""
-    from stable_baselines3.common.vec_env import SubprocVecEnv
-
-    from robustdrive.envs.vec_env import make_vec_env
-
     return make_vec_env(env_id, 1, env_kwargs={"scenario": scenario}, vec_env_cls=SubprocVecEnv)
 
 
@@ -181,10 +181,6 @@ class TrainingInterrupted(KeyboardInterrupt):
 
 def algo_class(algo: str) -> type[BaseAlgorithm]:
     """The algorithm class that trains ``algo`` (one of :data:`ALGOS`)."""
-    from stable_baselines3 import PPO, SAC, TD3
-
-    from robustdrive.victims.fni import FNI
-
     classes: dict[str, type[BaseAlgorithm]] = {"ppo": PPO, "sac": SAC, "td3": TD3, "fni": FNI}
     if algo not in classes:
         raise ValueError(f"unknown algo {algo!r}; choose one of {ALGOS}")
@@ -244,12 +240,6 @@ def _resumable(run: Path) -> tuple[VictimConfig, dict[str, Any]]:
 
 def _train(config: VictimConfig, run: Path, state: dict[str, Any] | None, callback: Any) -> Path:
     """Train (from scratch, or from the checkpoint ``state``) to ``config.timesteps``, then evaluate."""
-    import torch
-    from stable_baselines3.common.callbacks import BaseCallback, CallbackList
-    from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
-
-    from robustdrive.envs.vec_env import make_vec_env
-
     torch.set_num_threads(1)
     start = state["timesteps"] if state else 0
     train_seed = seeds.VICTIM_TRAINING.at(config.seed + start)
@@ -317,8 +307,6 @@ def _train(config: VictimConfig, run: Path, state: dict[str, Any] | None, callba
             return True
 
         def _set(self, trainable: bool) -> None:
-            from robustdrive.imitation import actor_parameters
-
             for p in actor_parameters(self.model.policy, log_std=True):
                 p.requires_grad_(trainable)
 
@@ -383,8 +371,6 @@ def _train(config: VictimConfig, run: Path, state: dict[str, Any] | None, callba
 
 def _hyperparams(hyperparams: dict[str, Any]) -> dict[str, Any]:
     """The algorithm's kwargs, with ``policy_kwargs.activation_fn`` given by name (YAML holds no classes)."""
-    from robustdrive.victims.sb3 import ACTIVATIONS
-
     out = dict(hyperparams)
     policy_kwargs = dict(out.get("policy_kwargs") or {})
     name = policy_kwargs.get("activation_fn")
@@ -399,8 +385,6 @@ def _hyperparams(hyperparams: dict[str, Any]) -> dict[str, Any]:
 def _imitate(model: BaseAlgorithm, env: Any, config: VictimConfig, run: Path) -> None:
     """DAgger into the new model's policy, in the training env's process (libsumo: one simulation), with
     one row a round in ``imitation.csv``; RL's first reset reloads the simulation afterwards."""
-    from robustdrive.imitation import DaggerConfig, dagger
-
     rows: list[dict[str, float]] = []
 
     def on_round(row: dict[str, Any]) -> None:

@@ -1,0 +1,47 @@
+"""Building the victim zoo: train each entry of ``configs/zoo.yaml`` and copy it into the package."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from importlib import resources
+from pathlib import Path
+
+import yaml
+
+from robustdrive.runs import run_metadata
+from robustdrive.victims.training import load_victim_config, train_victim
+from robustdrive.zoo import entries, zoo_dir
+
+
+def build(names: list[str] | None, runs_root: Path, dest: Path | None = None) -> list[str]:
+    """Train the named zoo victims (all by default) and copy checkpoint + metadata into the zoo."""
+    table = entries()
+    todo = names or list(table)
+    unknown = sorted(set(todo) - set(table))
+    if unknown:
+        raise ValueError(f"unknown zoo entries {unknown}; known: {sorted(table)}")
+    dest = dest or zoo_dir()
+    for name in todo:
+        entry = table[name]
+        # A packaged victim config (configs/...), else the algorithm's default one.
+        packaged = entry.get("config")
+        path = Path(str(resources.files("robustdrive.configs").joinpath(packaged))) if packaged else None
+        config = load_victim_config(
+            entry["algo"], path, env=entry["env"], scenario=entry["scenario"], seed=entry["seed"]
+        )
+        run = train_victim(config, runs_root / name, command=f"robustdrive zoo build --only {name}")
+        metrics = json.loads((run / "metrics.json").read_text())
+        shutil.copyfile(run / "model.zip", dest / f"{name}.zip")
+        meta = {
+            "name": name,
+            "description": entry.get("description", ""),
+            "config": yaml.safe_load((run / "config.yaml").read_text()),
+            "meta": run_metadata(),
+            "clean": {k: metrics[k] for k in ("episodes", "seeds", "scenario", "env", "metrics")},
+            "train_seconds": metrics["train_seconds"],
+            **{key: (run / f"{key}.csv").read_text() for key in ("curve", "imitation")
+               if (run / f"{key}.csv").is_file()},
+        }  # fmt: skip
+        (dest / f"{name}.json").write_text(json.dumps(meta, indent=2) + "\n")
+    return todo
