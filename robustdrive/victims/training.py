@@ -39,13 +39,13 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
-from stable_baselines3.common.vec_env import SubprocVecEnv
+from stable_baselines3.common.vec_env import SubprocVecEnv, VecEnv
 
 from robustdrive import seeds
 from robustdrive.config import check_keys
 from robustdrive.envs.vec_env import make_vec_env
 from robustdrive.evaluation import episode_metrics
-from robustdrive.evaluation.rollout import run_episode_vec
+from robustdrive.evaluation.rollout import EpisodeRecord, run_episode_vec
 from robustdrive.io import atomic_write, atomic_write_text, fsync_file
 from robustdrive.runs import open_run, run_metadata
 from robustdrive.victims.fni import FNI
@@ -238,122 +238,83 @@ def _resumable(run: Path) -> tuple[VictimConfig, dict[str, Any]]:
     return config, state
 
 
-def _train(config: VictimConfig, run: Path, state: dict[str, Any] | None, callback: Any) -> Path:
+def _train(
+    config: VictimConfig, run: Path, state: dict[str, Any] | None, callback: BaseCallback | None
+) -> Path:
     """Train (from scratch, or from the checkpoint ``state``) to ``config.timesteps``, then evaluate."""
     torch.set_num_threads(1)
     start = state["timesteps"] if state else 0
     train_seed = seeds.VICTIM_TRAINING.at(config.seed + start)
     env = make_vec_env(config.env, 1, seed=train_seed, env_kwargs={"scenario": config.scenario})
     eval_env = subprocess_env(config.env, config.scenario)
-    curve_path = run / "curve.csv"
-    rows: list[dict[str, float]] = list(state["curve"]) if state else []
-
-    class Curve(BaseCallback):
-        """Clean SR/CR/speed on fixed seeds every ``curve_every`` steps (SUMO in a subprocess)."""
-
-        def _on_step(self) -> bool:
-            if config.curve_every and self.num_timesteps % config.curve_every == 0:
-                self._point()
-            return True
-
-        def _point(self) -> None:
-            recs = evaluate_vec(self.model, eval_env, config.curve_episodes, seeds.CURVE.start)
-            m = episode_metrics(recs)
-            row = {"timesteps": self.num_timesteps, "SR": m["SR"].value, "CR": m["CR"].value,
-                   "AS": m["AS"].value, "AR": m["AR"].value, "episodes": len(recs)}  # fmt: skip
-            rows.append(row)
-            for k in ("SR", "CR", "AS", "AR"):
-                self.logger.record(f"clean/{k}", row[k])
-            _write_curve(curve_path, rows)
-            log.info(
-                "%s step %d: clean SR %.2f CR %.2f", config.algo, self.num_timesteps, row["SR"], row["CR"]
-            )
-
-    class Checkpoints(BaseCallback):
-        """A checkpoint every ``checkpoint_every`` steps, between rollouts (where no update is half done)."""
-
-        def __init__(self) -> None:
-            super().__init__()
-            self.last = self.rollout_start = start
-            self.collecting = False
-
-        def _on_step(self) -> bool:
-            return True
-
-        def _on_rollout_start(self) -> None:
-            self.rollout_start, self.collecting = self.model.num_timesteps, True
-            if config.checkpoint_every and self.rollout_start - self.last >= config.checkpoint_every:
-                save()
-                self.last = self.rollout_start
-
-        def _on_rollout_end(self) -> None:
-            self.collecting = False
-
-        def rewind(self) -> None:
-            """Ctrl-C amid an on-policy rollout: it is lost, and the weights are still those at its start."""
-            if self.collecting and isinstance(self.model, OnPolicyAlgorithm):
-                self.model.num_timesteps = self.rollout_start
-
-    class FrozenActor(BaseCallback):
-        """Keeps the actor's parameters out of the gradient until ``freeze_actor_steps``."""
-
-        def _on_training_start(self) -> None:
-            self._set(False)
-
-        def _on_step(self) -> bool:
-            # Strictly after: the update that ends the rollout reaching the limit is still frozen.
-            if self.num_timesteps == config.freeze_actor_steps + 1:
-                self._set(True)
-            return True
-
-        def _set(self, trainable: bool) -> None:
-            for p in actor_parameters(self.model.policy, log_std=True):
-                p.requires_grad_(trainable)
-
     try:
-        cls = algo_class(config.algo)
-        if state is None:
-            model = cls("MlpPolicy", env, seed=config.seed, device="cpu", tensorboard_log=str(run / "tb"),
-                        verbose=0, **_hyperparams(config.hyperparams))  # fmt: skip
-            if config.imitation:
-                _imitate(model, env.envs[0], config, run)  # type: ignore[attr-defined]
-        else:
-            model = cls.load(run / state["dir"] / "model.zip", env=env, device="cpu",
-                             tensorboard_log=str(run / "tb"))  # fmt: skip
-            buffer_file = run / state["dir"] / "replay_buffer.npz"
-            if buffer_file.is_file():
-                load_replay_buffer(getattr(model, "replay_buffer"), buffer_file)  # noqa: B009
-            _reload_demonstrations(model, run)
-            model.set_random_seed(config.seed + start)
+        model = _new_model(config, run, env) if state is None else _resumed_model(config, run, state, env)
         # SB3 seeds the env with the model's seed; the episodes are drawn from the training range instead.
         env.seed(train_seed)
-        t0, before = time.perf_counter(), float(state["train_seconds"]) if state else 0.0
-
-        def save() -> None:
-            done = [row for row in rows if row["timesteps"] <= model.num_timesteps]  # not a rewound rollout's
-            save_checkpoint(run, model, done, before + time.perf_counter() - t0)
-
+        curve = Curve(eval_env, run / "curve.csv", config.curve_every, config.curve_episodes, config.algo,
+                      rows=state["curve"] if state else [])  # fmt: skip
+        checkpoints = Checkpoints(run, config.checkpoint_every, curve, start,
+                                  train_seconds=float(state["train_seconds"]) if state else 0.0)  # fmt: skip
         try:
-            remaining = config.timesteps - model.num_timesteps
-            checkpoints = Checkpoints()
-            if remaining > 0:
-                extra = [FrozenActor()] if model.num_timesteps < config.freeze_actor_steps else []
-                extra += [callback] if callback is not None else []
-                hooks = CallbackList([Curve(), checkpoints, *extra])
-                model.learn(total_timesteps=remaining, callback=hooks, tb_log_name=config.algo.upper(),
-                            reset_num_timesteps=state is None)  # fmt: skip
-            train_seconds = before + time.perf_counter() - t0
+            _learn(model, config, [curve, checkpoints], callback, resumed=state is not None)
+            train_seconds = checkpoints.train_seconds()
             atomic_write(run / "model.zip", model.save)
-            save()
-            t_eval = time.perf_counter()
+            checkpoints.save(model)
+            eval_started = time.perf_counter()
             records = evaluate_vec(model, eval_env, config.eval_episodes, seeds.EVALUATION.start)
         except KeyboardInterrupt:
             checkpoints.rewind()
-            save()
+            checkpoints.save(model)
             raise TrainingInterrupted(run, int(model.num_timesteps)) from None
     finally:
         env.close()
         _close_quietly(eval_env)
+    _write_metrics(run, config, records, train_seconds, eval_started)
+    return run
+
+
+def _new_model(config: VictimConfig, run: Path, env: VecEnv) -> BaseAlgorithm:
+    """A fresh model of ``config.algo`` on ``env``, DAgger-initialised if the config has an imitation."""
+    model = algo_class(config.algo)("MlpPolicy", env, seed=config.seed, device="cpu",
+                                    tensorboard_log=str(run / "tb"), verbose=0,
+                                    **_hyperparams(config.hyperparams))  # fmt: skip
+    if config.imitation:
+        _imitate(model, env.envs[0], config, run)  # type: ignore[attr-defined]
+    return model
+
+
+def _resumed_model(config: VictimConfig, run: Path, state: dict[str, Any], env: VecEnv) -> BaseAlgorithm:
+    """The model of the checkpoint ``state`` names, with its replay buffer and demonstrations, reseeded."""
+    checkpoint = run / state["dir"]
+    model = algo_class(config.algo).load(checkpoint / "model.zip", env=env, device="cpu",
+                                         tensorboard_log=str(run / "tb"))  # fmt: skip
+    if (checkpoint / "replay_buffer.npz").is_file():
+        load_replay_buffer(getattr(model, "replay_buffer"), checkpoint / "replay_buffer.npz")  # noqa: B009
+    _reload_demonstrations(model, run)
+    model.set_random_seed(config.seed + state["timesteps"])
+    return model
+
+
+def _learn(
+    model: BaseAlgorithm, config: VictimConfig, hooks: list[BaseCallback], extra: BaseCallback | None,
+    resumed: bool,
+) -> None:  # fmt: skip
+    """RL from the model's step count to ``config.timesteps`` with the run's callbacks (``hooks``), the
+    frozen actor while ``freeze_actor_steps`` last, and the caller's ``extra`` callback."""
+    remaining = config.timesteps - model.num_timesteps
+    if remaining <= 0:
+        return
+    frozen = model.num_timesteps < config.freeze_actor_steps
+    frozen_actor = [FrozenActor(config.freeze_actor_steps)] if frozen else []
+    callbacks = CallbackList([*hooks, *frozen_actor, *([extra] if extra is not None else [])])
+    model.learn(total_timesteps=remaining, callback=callbacks, tb_log_name=config.algo.upper(),
+                reset_num_timesteps=not resumed)  # fmt: skip
+
+
+def _write_metrics(
+    run: Path, config: VictimConfig, records: list[EpisodeRecord], train_seconds: float, eval_started: float
+) -> None:
+    """``metrics.json``: the final clean evaluation (``eval_started``: when it began, on perf_counter)."""
     metrics = episode_metrics(records)
     result = {
         "episodes": len(records),
@@ -362,11 +323,105 @@ def _train(config: VictimConfig, run: Path, state: dict[str, Any] | None, callba
         "env": config.env,
         "metrics": {k: v.to_dict() for k, v in metrics.items()},
         "train_seconds": train_seconds,
-        "eval_seconds": time.perf_counter() - t_eval,
+        "eval_seconds": time.perf_counter() - eval_started,
         "records": [r.to_dict() for r in records],
     }
     atomic_write_text(run / "metrics.json", json.dumps(result, indent=2))
-    return run
+
+
+class Curve(BaseCallback):
+    """Clean SR/CR/speed on fixed seeds every ``every`` training steps (0: never), evaluated in
+    ``eval_env`` (SUMO in a subprocess); the points go to ``rows`` (a resumed run's come first), to
+    ``path`` as CSV and to tensorboard. ``label`` names the run in the log."""
+
+    def __init__(
+        self, eval_env: VecEnv, path: Path, every: int, episodes: int, label: str,
+        rows: list[dict[str, float]] | None = None,
+    ) -> None:  # fmt: skip
+        super().__init__()
+        self.eval_env, self.path, self.label = eval_env, path, label
+        self.every, self.episodes = every, episodes
+        self.rows: list[dict[str, float]] = list(rows or [])
+
+    def _on_step(self) -> bool:
+        if self.every and self.num_timesteps % self.every == 0:
+            self._point()
+        return True
+
+    def _point(self) -> None:
+        recs = evaluate_vec(self.model, self.eval_env, self.episodes, seeds.CURVE.start)
+        m = episode_metrics(recs)
+        row = {"timesteps": self.num_timesteps, "SR": m["SR"].value, "CR": m["CR"].value,
+               "AS": m["AS"].value, "AR": m["AR"].value, "episodes": len(recs)}  # fmt: skip
+        self.rows.append(row)
+        for k in ("SR", "CR", "AS", "AR"):
+            self.logger.record(f"clean/{k}", row[k])
+        _write_curve(self.path, self.rows)
+        log.info("%s step %d: clean SR %.2f CR %.2f", self.label, self.num_timesteps, row["SR"], row["CR"])
+
+
+class Checkpoints(BaseCallback):
+    """A resumable checkpoint of the run folder ``run`` every ``every`` steps (0: only when asked),
+    taken between rollouts (where no update is half done), with ``curve``'s points and the training time.
+
+    ``start`` is the step training (re)starts at and ``train_seconds`` the training time before it; the
+    clock of this session starts when the callback is made.
+    """
+
+    def __init__(self, run: Path, every: int, curve: Curve, start: int, train_seconds: float = 0.0) -> None:
+        super().__init__()
+        self.run, self.every, self.curve = run, every, curve
+        self.last = self.rollout_start = start
+        self.collecting = False
+        self.before, self.started = train_seconds, time.perf_counter()
+
+    def train_seconds(self) -> float:
+        """Training time so far, earlier sessions of a resumed run included."""
+        return self.before + time.perf_counter() - self.started
+
+    def save(self, model: BaseAlgorithm) -> None:
+        """Checkpoint ``model`` now (it is also how training ends or stops, outside ``learn``)."""
+        # Not the points of a rewound rollout (see rewind).
+        done = [row for row in self.curve.rows if row["timesteps"] <= model.num_timesteps]
+        save_checkpoint(self.run, model, done, self.train_seconds())
+
+    def _on_step(self) -> bool:
+        return True
+
+    def _on_rollout_start(self) -> None:
+        self.rollout_start, self.collecting = self.model.num_timesteps, True
+        if self.every and self.rollout_start - self.last >= self.every:
+            self.save(self.model)
+            self.last = self.rollout_start
+
+    def _on_rollout_end(self) -> None:
+        self.collecting = False
+
+    def rewind(self) -> None:
+        """Ctrl-C amid an on-policy rollout: it is lost, and the weights are still those at its start."""
+        if self.collecting and isinstance(self.model, OnPolicyAlgorithm):
+            self.model.num_timesteps = self.rollout_start
+
+
+class FrozenActor(BaseCallback):
+    """Keeps the actor's parameters (PPO's log-std too) out of the gradient for the first ``steps``."""
+
+    def __init__(self, steps: int) -> None:
+        super().__init__()
+        self.steps = steps
+
+    def _on_training_start(self) -> None:
+        self._set(False)
+
+    def _on_step(self) -> bool:
+        # Strictly after: the update that ends the rollout reaching the limit is still frozen.
+        if self.num_timesteps == self.steps + 1:
+            self._set(True)
+        return True
+
+    def _set(self, trainable: bool) -> None:
+        for p in actor_parameters(self.model.policy, log_std=True):
+            p.requires_grad_(trainable)
 
 
 def _hyperparams(hyperparams: dict[str, Any]) -> dict[str, Any]:
