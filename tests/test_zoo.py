@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import csv
 import io
+import json
+import zipfile
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -11,7 +14,7 @@ import pytest
 from robustdrive import zoo
 from robustdrive.evaluation import episode_metrics
 from robustdrive.evaluation.parallel import evaluate_checkpoint
-from robustdrive.victims import SB3Victim, load_victim
+from robustdrive.victims import SB3Victim, inspect_sb3, load_victim
 
 
 def test_every_zoo_entry_ships_a_checkpoint_and_metadata() -> None:
@@ -82,3 +85,31 @@ def test_zoo_list_shows_each_victims_recorded_rates(capsys) -> None:
     sr = zoo.metadata("ppo")["clean"]["metrics"]["SR"]["value"]
     ppo = lines["zoo:ppo"]
     assert f"SR {sr:.2f}" in ppo and " CR " in ppo and "LeftTurn-v2" in ppo
+
+
+@pytest.mark.slow  # learning: a 64-step PPO and its evaluation (~7 s)
+def test_zoo_build_ships_a_slim_checkpoint_and_keeps_the_full_one_in_its_run_folder(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from robustdrive.victims.training import VictimConfig, train_victim
+    from robustdrive.zoo import builder
+
+    def tiny(config: VictimConfig, root: Path, command: str) -> Path:  # the recorded settings, in seconds
+        hyperparams = {**config.hyperparams, "n_steps": 64, "batch_size": 32, "n_epochs": 1}
+        small = {"timesteps": 64, "eval_episodes": 1, "curve_every": 0, "hyperparams": hyperparams}
+        return train_victim(VictimConfig.from_dict({**config.__dict__, **small}), root, command=command)
+
+    monkeypatch.setattr(builder, "train_victim", tiny)
+    dest = tmp_path / "zoo"
+    dest.mkdir()
+    assert builder.build(["ppo-paper"], tmp_path / "runs", dest) == ["ppo-paper"]
+    (run,) = (tmp_path / "runs" / "ppo-paper").iterdir()
+    assert run.name.startswith("LeftTurn-v0__ppo__0__")
+    full, slim = run / "model.zip", dest / "ppo-paper.zip"
+    with zipfile.ZipFile(full) as zf:
+        assert "policy.optimizer.pth" in zf.namelist()  # the training checkpoint, for fine-tuning
+    assert inspect_sb3(slim)["slim"] and not inspect_sb3(full)["slim"]
+    obs = np.random.default_rng(0).uniform(-1, 1, (500, 26)).astype(np.float32)
+    np.testing.assert_array_equal(load_victim(slim).act(obs), load_victim(full).act(obs))
+    meta = json.loads((dest / "ppo-paper.json").read_text())
+    assert meta["clean"]["episodes"] == 1 and meta["config"]["timesteps"] == 64

@@ -9,6 +9,13 @@ the caller passes ``trust=True``, which falls back to SB3's own (pickle-based) l
 
 An FNI checkpoint (:mod:`robustdrive.victims.fni`) is a SAC checkpoint with a dynamics ensemble beside
 the policy (``dynamics.pth``); its policy loads the same way and the ensemble is not needed to act.
+
+A *slim* checkpoint (:func:`slim_sb3`, what the zoo ships) is the part of one that a victim acts with:
+SB3's layout (``data``, ``policy.pth``, ``_stable_baselines3_version``, ``system_info.txt``) with only
+the actor's tensors in ``policy.pth`` (:data:`UNUSED_PARTS` names what is left out: value function,
+critics, target networks), no optimiser states, no FNI ensemble, and a readable ``victim.json`` that
+marks it slim and names its algorithm. It loads as a victim like a full one, but SB3's own loader cannot
+resume training from it: that needs the full checkpoint of the run folder it was made from.
 """
 
 from __future__ import annotations
@@ -27,14 +34,29 @@ import numpy as np
 import torch
 from torch import nn
 
+from robustdrive.io import atomic_write
+
 #: (policy module, class) → algorithm, for the policies a victim can be rebuilt from.
 POLICIES: dict[tuple[str, str], str] = {
     ("stable_baselines3.common.policies", "ActorCriticPolicy"): "ppo",
     ("stable_baselines3.sac.policies", "SACPolicy"): "sac",
     ("stable_baselines3.td3.policies", "TD3Policy"): "td3",
 }
-#: The file beside the policy that makes a SAC checkpoint an FNI one (the agent's dynamics ensemble).
+#: The file beside the policy that makes a full SAC checkpoint an FNI one (the agent's dynamics ensemble).
 FNI_MARKER = "dynamics.pth"
+#: The entry that marks a slim checkpoint and says what it holds (its ``algo`` tells FNI from SAC).
+SLIM_MARKER = "victim.json"
+#: The entries of SB3's layout that a slim checkpoint keeps (``policy.pth`` cut to the actor).
+SLIM_ENTRIES = ("data", "policy.pth", "_stable_baselines3_version", "system_info.txt")
+#: The parts of each policy (state-dict prefixes) that a victim never runs, its action being the actor's
+#: (PPO: features, policy net, action net and log-std): a slim checkpoint leaves them out, and only they
+#: may be missing from one.
+UNUSED_PARTS: dict[str, tuple[str, ...]] = {
+    "ppo": ("mlp_extractor.value_net.", "value_net.", "vf_features_extractor."),
+    "sac": ("critic.", "critic_target."),
+    "fni": ("critic.", "critic_target."),
+    "td3": ("actor_target.", "critic.", "critic_target."),
+}
 #: Policy kwargs that only shape the networks, safe to rebuild from their readable form.
 SAFE_KWARGS = {
     "net_arch", "activation_fn", "log_std_init", "ortho_init", "squash_output", "use_sde", "full_std",
@@ -154,13 +176,21 @@ def inspect_sb3(path: str | Path) -> dict[str, Any]:
         with zipfile.ZipFile(path) as zf:
             data = json.loads(zf.read("data"))
             members = set(zf.namelist())
+            slim = json.loads(zf.read(SLIM_MARKER)) if SLIM_MARKER in members else None
     except (OSError, zipfile.BadZipFile, KeyError, json.JSONDecodeError) as exc:
         raise ValueError(f"{path} is not a stable-baselines3 checkpoint ({exc}); pass a model .zip") from None
     module, name = _policy_class(data.get("policy_class", {}))
     algo = POLICIES.get((module, name))
     if algo is None:
         raise UnsafeCheckpointError(f"policy class {module}.{name} is not on the allow-list")
-    if algo == "sac" and FNI_MARKER in members:
+    if slim is not None:
+        said = slim.get("algo") if isinstance(slim, dict) else None
+        if said not in (algo, "fni" if algo == "sac" else algo):
+            raise ValueError(
+                f"{path}: its {SLIM_MARKER} says algo {said!r} but its policy is {module}.{name}"
+            )
+        algo = said
+    elif algo == "sac" and FNI_MARKER in members:
         algo = "fni"
     raw_kwargs = data.get("policy_kwargs", {}) or {}
     kwargs = _readable(raw_kwargs)
@@ -175,6 +205,7 @@ def inspect_sb3(path: str | Path) -> dict[str, Any]:
         "observation_space": _box(data["observation_space"], "observation"),
         "action_space": _box(data["action_space"], "action"),
         "num_timesteps": data.get("num_timesteps"),
+        "slim": slim is not None,
     }
 
 
@@ -195,18 +226,98 @@ def load_sb3(path: str | Path, trust: bool = False) -> SB3Victim:
     policy = policy_cls(
         info["observation_space"], info["action_space"], ConstantSchedule(0.0), **info["policy_kwargs"]
     )
+    state = _policy_state(path)
+    try:
+        missing, unexpected = policy.load_state_dict(state, strict=not info["slim"])
+    except RuntimeError as exc:
+        raise ValueError(f"{path}: weights do not fit the architecture in its data ({exc})") from None
+    if unexpected:
+        raise ValueError(f"{path}: weights do not fit the architecture in its data (unexpected {unexpected})")
+    needed = [k for k in missing if not k.startswith(UNUSED_PARTS[info["algo"]])]
+    if needed:
+        raise ValueError(
+            f"refusing {path}: this slim checkpoint lacks {', '.join(needed)}, which the victim's action "
+            "needs; slim the full checkpoint again (robustdrive.victims.sb3.slim_sb3)"
+        )
+    current = policy.state_dict()  # shares the parameters' storage
+    for key in missing:  # not shipped: any use of them reads NaN, not freshly initialised weights
+        if current[key].is_floating_point():
+            current[key].fill_(float("nan"))
+    return SB3Victim(policy, info["algo"], str(path))
+
+
+def _policy_state(path: str | Path) -> dict[str, torch.Tensor]:
+    """The tensors of a checkpoint's ``policy.pth``, read without unpickling."""
     try:
         with zipfile.ZipFile(path) as zf:
-            state = torch.load(io.BytesIO(zf.read("policy.pth")), map_location="cpu", weights_only=True)
+            state: dict[str, torch.Tensor] = torch.load(
+                io.BytesIO(zf.read("policy.pth")), map_location="cpu", weights_only=True
+            )
     except (KeyError, pickle.UnpicklingError, RuntimeError) as exc:
         raise UnsafeCheckpointError(
             f"refusing {path}: its policy.pth is not a plain tensor file ({str(exc).splitlines()[0]})"
         ) from None
-    try:
-        policy.load_state_dict(state)
-    except RuntimeError as exc:
-        raise ValueError(f"{path}: weights do not fit the architecture in its data ({exc})") from None
-    return SB3Victim(policy, info["algo"], str(path))
+    return state
+
+
+def slim_sb3(src: str | Path, dest: str | Path, check_observations: int = 1000) -> Path:
+    """Write to ``dest`` the slim form of the SB3 (or FNI) checkpoint ``src``; returns ``dest``.
+
+    ``policy.pth`` keeps the actor's tensors, bit for bit (:data:`UNUSED_PARTS` go), the other SB3
+    entries stay as they are, optimiser states, ``pytorch_variables.pth`` (entropy coefficient, FNI's
+    multiplier) and FNI's ensemble go, and :data:`SLIM_MARKER` records the algorithm and what was left
+    out. Before it replaces ``dest`` (``src`` itself is fine), the slim victim's action must equal the
+    full one's bit for bit on ``check_observations`` observations drawn in and around the observation
+    space. ``src`` must load safely (:func:`inspect_sb3`).
+    """
+    src, dest = Path(src), Path(dest)
+    info = inspect_sb3(src)
+    algo, unused = info["algo"], UNUSED_PARTS[info["algo"]]
+    state = _policy_state(src)
+    with zipfile.ZipFile(src) as zf:
+        members = zf.namelist()
+        entries = {name: zf.read(name) for name in SLIM_ENTRIES if name in members}
+        before = json.loads(zf.read(SLIM_MARKER)) if SLIM_MARKER in members else {}
+    kept = {k: v for k, v in state.items() if not k.startswith(unused)}
+    buf = io.BytesIO()
+    torch.save(kept, buf)
+    entries["policy.pth"] = buf.getvalue()
+    dropped_parts = {p.rstrip(".") for p in unused if any(k.startswith(p) for k in state)}
+    dropped_entries = set(members) - set(SLIM_ENTRIES) - {SLIM_MARKER}
+    marker = {
+        "format": "robustdrive slim victim checkpoint",
+        "algo": algo,
+        "holds": "the policy's actor: what the deterministic action needs",
+        "dropped_parts": sorted(dropped_parts | set(before.get("dropped_parts", []))),
+        "dropped_entries": sorted(dropped_entries | set(before.get("dropped_entries", []))),
+    }
+    entries[SLIM_MARKER] = (json.dumps(marker, indent=2) + "\n").encode()
+
+    def write(tmp: Path) -> None:
+        with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zout:
+            for name, payload in entries.items():
+                # A fixed timestamp: slimming the same checkpoint twice gives the same bytes.
+                item = zipfile.ZipInfo(name, date_time=(1980, 1, 1, 0, 0, 0))
+                item.compress_type, item.external_attr = zipfile.ZIP_DEFLATED, 0o644 << 16
+                zout.writestr(item, payload)
+        _check_same_actions(src, tmp, check_observations)
+
+    atomic_write(dest, write)
+    return dest
+
+
+def _check_same_actions(full: Path, slim: Path, n: int) -> None:
+    """Refuse a slim checkpoint whose action differs from the full one's on ``n`` observations."""
+    with torch.random.fork_rng(devices=[]):  # building the policies draws initial weights
+        a, b = load_sb3(full), load_sb3(slim)
+    space = a.observation_space
+    low, high = np.maximum(space.low, -10.0), np.minimum(space.high, 10.0)  # a finite box to draw from
+    margin = 0.1 * (high - low)  # perturbed observations may leave the box
+    obs = np.random.default_rng(0).uniform(low - margin, high + margin, (n, *space.shape)).astype(np.float32)
+    with torch.no_grad():
+        same = torch.equal(a.action_tensor(torch.as_tensor(obs)), b.action_tensor(torch.as_tensor(obs)))
+    if not same:
+        raise ValueError(f"slimming {full} changed its actions; nothing was written")
 
 
 def _policy_classes() -> dict[str, Any]:

@@ -1,21 +1,31 @@
-"""Building the victim zoo: train each entry of ``configs/zoo.yaml`` and copy it into the package."""
+"""Building the victim zoo: train each entry of ``configs/zoo.yaml`` and put its victim in the package.
+
+The zoo ships slim checkpoints (:func:`robustdrive.victims.sb3.slim_sb3`: the actor a victim acts with);
+the full training checkpoint (critics, optimisers, FNI's ensemble, and the replay buffer in
+``checkpoints/``) stays in the run folder ``<runs_root>/NAME/<env>__<algo>__<seed>__<time>/``.
+"""
 
 from __future__ import annotations
 
 import json
-import shutil
+import logging
 from importlib import resources
 from pathlib import Path
 
 import yaml
 
+from robustdrive.io import atomic_write_text
 from robustdrive.runs import run_metadata
+from robustdrive.victims.sb3 import slim_sb3
 from robustdrive.victims.training import load_victim_config, train_victim
 from robustdrive.zoo import entries, zoo_dir
 
+log = logging.getLogger(__name__)
+
 
 def build(names: list[str] | None, runs_root: Path, dest: Path | None = None) -> list[str]:
-    """Train the named zoo victims (all by default) and copy checkpoint + metadata into the zoo."""
+    """Train the named zoo victims (all by default); put each one's slim checkpoint and its metadata into
+    the zoo (``dest``, default the package's), the full checkpoint staying in its run folder."""
     table = entries()
     todo = names or list(table)
     unknown = sorted(set(todo) - set(table))
@@ -32,7 +42,7 @@ def build(names: list[str] | None, runs_root: Path, dest: Path | None = None) ->
         )
         run = train_victim(config, runs_root / name, command=f"robustdrive zoo build --only {name}")
         metrics = json.loads((run / "metrics.json").read_text())
-        shutil.copyfile(run / "model.zip", dest / f"{name}.zip")
+        slim_sb3(run / "model.zip", dest / f"{name}.zip")
         meta = {
             "name": name,
             "description": entry.get("description", ""),
@@ -43,5 +53,6 @@ def build(names: list[str] | None, runs_root: Path, dest: Path | None = None) ->
             **{key: (run / f"{key}.csv").read_text() for key in ("curve", "imitation")
                if (run / f"{key}.csv").is_file()},
         }  # fmt: skip
-        (dest / f"{name}.json").write_text(json.dumps(meta, indent=2) + "\n")
+        atomic_write_text(dest / f"{name}.json", json.dumps(meta, indent=2) + "\n")
+        log.info("zoo:%s built; its full training checkpoint stays in %s", name, run / "model.zip")
     return todo

@@ -15,6 +15,7 @@ import pytest
 import torch
 
 from robustdrive.victims import SB3Victim, UnsafeCheckpointError, check_spaces, inspect_sb3, load_victim
+from robustdrive.victims.sb3 import slim_sb3
 from robustdrive.victims.training import load_victim_config, train_victim
 
 
@@ -230,3 +231,83 @@ def test_a_bad_imitation_key_or_activation_is_one_line() -> None:
 
     with pytest.raises(ValueError, match="unknown activation_fn 'Relu'; choose one of"):
         _hyperparams({"policy_kwargs": {"activation_fn": "Relu"}})
+
+
+def _members(path: Path) -> set[str]:
+    with zipfile.ZipFile(path) as zf:
+        return set(zf.namelist())
+
+
+@pytest.mark.parametrize("algo", ["ppo", "sac", "td3", "fni"])
+def test_a_slim_checkpoint_acts_as_the_full_one_without_its_training_parts(
+    trained: dict[str, Path], tmp_path: Path, algo: str
+) -> None:
+    full = trained[algo] / "model.zip"
+    slim = slim_sb3(full, tmp_path / "slim.zip")
+    assert _members(slim) == {"data", "policy.pth", "_stable_baselines3_version", "system_info.txt",
+                              "victim.json"}  # fmt: skip
+    unused = {"ppo": ("value_net.", "mlp_extractor.value_net."), "td3": ("critic", "actor_target.")}
+    dropped = unused.get(algo, ("critic",))
+    kept, everything = _policy_file_state(slim), _policy_file_state(full)
+    assert any(k.startswith(dropped) for k in everything) and not any(k.startswith(dropped) for k in kept)
+    for key, tensor in kept.items():  # the actor, bit for bit
+        assert torch.equal(tensor, everything[key]), key
+    assert slim.stat().st_size < full.stat().st_size / 2
+
+    info = inspect_sb3(slim)
+    assert info["slim"] and info["algo"] == algo and not inspect_sb3(full)["slim"]  # FNI without dynamics.pth
+    a, b = load_victim(full), load_victim(slim)
+    assert isinstance(b, SB3Victim) and b.algo == algo
+    obs = np.random.default_rng(1).uniform(-1.1, 1.1, (2000, 26)).astype(np.float32)
+    np.testing.assert_array_equal(a.act(obs), b.act(obs))
+    for x in obs[:20]:
+        np.testing.assert_array_equal(a.act(x), b.act(x))
+    x = torch.tensor(obs[:64], requires_grad=True)  # gradients for the perturbation generators too
+    b.action_tensor(x).sum().backward()
+    y = torch.tensor(obs[:64], requires_grad=True)
+    a.action_tensor(y).sum().backward()
+    assert x.grad is not None and y.grad is not None and torch.equal(x.grad, y.grad)
+    # What was not shipped reads as NaN, not as freshly initialised weights.
+    state = b.policy.state_dict()
+    assert all(torch.isnan(state[k]).all() for k in everything if k.startswith(dropped))
+
+
+def _policy_file_state(path: Path) -> dict[str, torch.Tensor]:
+    with zipfile.ZipFile(path) as zf:
+        state: dict[str, torch.Tensor] = torch.load(io.BytesIO(zf.read("policy.pth")), weights_only=True)
+    return state
+
+
+def test_a_slim_checkpoint_without_an_actor_tensor_is_refused(
+    trained: dict[str, Path], tmp_path: Path
+) -> None:
+    slim = slim_sb3(trained["sac"] / "model.zip", tmp_path / "slim.zip")
+    state = _policy_file_state(slim)
+    del state["actor.mu.weight"]
+    buf = io.BytesIO()
+    torch.save(state, buf)
+    broken = _rewrite(slim, tmp_path / "broken.zip", policy=buf.getvalue())
+    with pytest.raises(ValueError, match=r"slim checkpoint lacks actor\.mu\.weight, which the victim") as err:
+        load_victim(broken)
+    assert "\n" not in str(err.value)
+
+
+def test_a_full_checkpoint_still_needs_every_tensor(trained: dict[str, Path], tmp_path: Path) -> None:
+    state = _policy_file_state(trained["td3"] / "model.zip")
+    del state["critic.qf0.0.weight"]
+    buf = io.BytesIO()
+    torch.save(state, buf)
+    broken = _rewrite(trained["td3"] / "model.zip", tmp_path / "broken.zip", policy=buf.getvalue())
+    with pytest.raises(ValueError, match="weights do not fit the architecture"):
+        load_victim(broken)
+
+
+def test_a_slim_marker_naming_another_algorithm_is_refused(trained: dict[str, Path], tmp_path: Path) -> None:
+    slim = slim_sb3(trained["td3"] / "model.zip", tmp_path / "slim.zip")
+    odd = tmp_path / "odd.zip"
+    with zipfile.ZipFile(slim) as zin, zipfile.ZipFile(odd, "w") as zout:
+        for item in zin.namelist():
+            payload = zin.read(item)
+            zout.writestr(item, json.dumps({"algo": "ppo"}) if item == "victim.json" else payload)
+    with pytest.raises(ValueError, match=r"says algo .ppo. but its policy is stable_baselines3\.td3"):
+        load_victim(odd)
