@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 
 from robustdrive import zoo
 from robustdrive.evaluation import episode_metrics
@@ -113,3 +114,18 @@ def test_zoo_build_ships_a_slim_checkpoint_and_keeps_the_full_one_in_its_run_fol
     np.testing.assert_array_equal(load_victim(slim).act(obs), load_victim(full).act(obs))
     meta = json.loads((dest / "ppo-paper.json").read_text())
     assert meta["clean"]["episodes"] == 1 and meta["config"]["timesteps"] == 64
+
+
+@pytest.mark.parametrize("name", sorted(zoo.entries()))
+def test_every_shipped_zoo_checkpoint_is_slim(name: str) -> None:
+    """The zoo ships what a victim acts with; training checkpoints stay in run folders (docs/victims.md)."""
+    from robustdrive.victims.sb3 import SLIM_ENTRIES, SLIM_MARKER, UNUSED_PARTS
+
+    path = zoo.resolve(f"zoo:{name}")
+    info = inspect_sb3(path)
+    assert info["slim"] and info["algo"] == zoo.entries()[name]["algo"]
+    with zipfile.ZipFile(path) as zf:
+        assert sorted(zf.namelist()) == sorted([*SLIM_ENTRIES, SLIM_MARKER])
+        state = torch.load(io.BytesIO(zf.read("policy.pth")), weights_only=True)
+    assert state and not any(k.startswith(UNUSED_PARTS[info["algo"]]) for k in state)
+    assert path.stat().st_size < 600_000
