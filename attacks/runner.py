@@ -23,8 +23,9 @@ from functools import partial
 from pathlib import Path
 from typing import Any
 
+import gymnasium as gym
 from stable_baselines3.common.callbacks import BaseCallback
-from stable_baselines3.common.monitor import Monitor
+from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv, VecMonitor
 
 from attacks.adversary_env import AdversaryConfig, AdversaryEnv
 from attacks.methods import Attack
@@ -94,34 +95,62 @@ def make_adversary_env(s: AttackSettings, attack: Attack, config: AdversaryConfi
 class _Progress(BaseCallback):
     """A line every sixth of training: steps, episodes, the recent mean reward (the collision rate)."""
 
-    def __init__(self, monitor: Monitor, total: int, label: str, say: Callable[[str], None]) -> None:
+    def __init__(self, total: int, label: str, say: Callable[[str], None]) -> None:
         super().__init__()
-        self.monitor, self.total, self.label, self.say = monitor, total, label, say
+        self.total, self.label, self.say = total, label, say
         self.every = max(1, total // 6)
+        self.next = self.every
+        self.episodes = 0
 
     def _on_step(self) -> bool:
-        if self.num_timesteps % self.every == 0:
-            rewards = self.monitor.get_episode_rewards()
-            recent = rewards[-100:]
+        self.episodes += sum("episode" in info for info in self.locals["infos"])
+        if self.num_timesteps >= self.next:
+            self.next += self.every
+            recent = [e["r"] for e in self.model.ep_info_buffer or []]  # SB3 keeps the last 100
             rate = sum(recent) / len(recent) if recent else 0.0
-            self.say(f"adversary step {self.num_timesteps}/{self.total}: {len(rewards)} episodes, "
+            self.say(f"adversary step {self.num_timesteps}/{self.total}: {self.episodes} episodes, "
                      f"mean reward (last 100: {self.label}) {rate:.2f}")  # fmt: skip
         return True
 
 
+def _training_env(s: AttackSettings) -> AdversaryEnv:
+    """One of the adversary's training envs (in a worker process when there are several)."""
+    import torch
+
+    torch.set_num_threads(1)
+    attack = make_attack(s.attack)
+    return make_adversary_env(s, attack, attack.train_config(s))
+
+
+def training_envs(s: AttackSettings, monitor: Path) -> VecEnv:
+    """``s.n_envs`` training envs, each in its own process when more than one (libsumo holds one
+    simulation a process), under one monitor file: env ``i`` is seeded ``seed + i`` by SB3."""
+    fns: list[Callable[[], gym.Env[Any, Any]]] = [partial(_training_env, s) for _ in range(s.n_envs)]
+    venv = DummyVecEnv(fns) if s.n_envs == 1 else SubprocVecEnv(fns, start_method="forkserver")
+    return VecMonitor(venv, str(monitor))
+
+
+#: Samples per PPO update, as SB3's default (2,048 steps of one env): ``n_steps`` per env is this / n_envs.
+ROLLOUT_SAMPLES = 2048
+
+
 def train_adversary(s: AttackSettings, out: Path, progress: Callable[[str], None] | None = None) -> Path:
-    """Train the attack's PPO adversary for ``s.timesteps`` steps; returns ``out/adversary.zip``."""
+    """Train the attack's PPO adversary for ``s.timesteps`` steps; returns ``out/adversary.zip``.
+
+    With ``n_envs`` env processes, each collects ``2048 / n_envs`` steps a rollout (unless
+    ``hyperparams`` say otherwise), so an update sees as many samples as SB3's default one-env PPO.
+    """
     import torch
     from stable_baselines3 import PPO
 
     torch.set_num_threads(1)
-    attack = make_attack(s.attack)
     out.mkdir(parents=True, exist_ok=True)
-    env = Monitor(make_adversary_env(s, attack, attack.train_config(s)), str(out / "monitor.csv"))
+    env = training_envs(s, out / "monitor.csv")
     label = "collisions caused" if s.counterfactual else "collision rate"
-    callback = _Progress(env, s.timesteps, label, progress) if progress is not None else None
+    callback = _Progress(s.timesteps, label, progress) if progress is not None else None
+    hyperparams = {"n_steps": ROLLOUT_SAMPLES // s.n_envs, **s.hyperparams}
     model = PPO("MlpPolicy", env, seed=seeds.ADVERSARY_TRAINING.at(s.seed), device="cpu",
-                tensorboard_log=str(out / "tb"), verbose=0, **s.hyperparams)  # fmt: skip
+                tensorboard_log=str(out / "tb"), verbose=0, **hyperparams)  # fmt: skip
     if s.switch_bias:
         with torch.no_grad():
             model.policy.action_net.bias[0] = s.switch_bias  # type: ignore[operator]

@@ -62,6 +62,10 @@ class AttackSettings:
     timesteps: int = field(default=12_000, metadata=_flag("adversary training steps", type=int))
     #: Seed of the adversary's training (model and env).
     seed: int = field(default=0, metadata=_flag("adversary training seed", type=int))
+    #: Env processes the adversary trains in (one SUMO each; 1: in this process, as the paper's recipe).
+    n_envs: int = field(
+        default=2, metadata=_flag("adversary training env processes (one SUMO each)", type=int)
+    )
     #: Evaluation episodes, seeds ``eval_seed ..``.
     episodes: int = field(default=100, metadata=_flag("evaluation episodes", type=int))
     eval_seed: int = field(default=0, metadata=_flag("first evaluation episode seed", type=int))
@@ -118,8 +122,8 @@ class AttackSettings:
             raise ValueError(f"--epsilon must be >= 0, got {self.epsilon}")
         if self.budget < 1 or (self.budget_test is not None and self.budget_test < 0):
             raise ValueError("--budget must be >= 1 and --budget-test >= 0")
-        if self.episodes < 1 or self.timesteps < 1:
-            raise ValueError("--episodes and --timesteps must be >= 1")
+        if self.episodes < 1 or self.timesteps < 1 or self.n_envs < 1:
+            raise ValueError("--episodes, --timesteps and --n-envs must be >= 1")
 
     @property
     def gamma_test(self) -> int:
@@ -142,8 +146,12 @@ class AttackSettings:
         out = dataclasses.asdict(self)
         if out["hindsight_lengths"] is not None:
             out["hindsight_lengths"] = list(out["hindsight_lengths"])
-        if out["detector"] is None:  # so the run folders of attacks without one keep their config.yaml
+        # Fields added later are left out at the value that runs made before them had, so those runs'
+        # config.yaml and cache keys still match their settings.
+        if out["detector"] is None:
             del out["detector"]
+        if out["n_envs"] == 1:
+            del out["n_envs"]
         return out
 
 

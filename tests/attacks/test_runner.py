@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import pytest
 
-from attacks.runner import make_attack, run_attack
+from attacks.runner import make_attack, run_attack, train_adversary
 from robustdrive.attack_settings import AttackSettings
 from robustdrive.cli import main
 from robustdrive.evaluation import EpisodeRecord
@@ -46,6 +47,39 @@ def test_sparse_run_writes_its_folder_and_a_rerun_resumes(tmp_path: Path) -> Non
 
 
 @pytest.mark.slow  # learning: 4,096 PPO steps of the adversary (~40 s)
+def _policy_tensors(zip_path: Path) -> dict[str, Any]:
+    import io
+    import zipfile
+
+    import torch
+
+    with zipfile.ZipFile(zip_path) as zf:
+        return dict(torch.load(io.BytesIO(zf.read("policy.pth")), weights_only=True))
+
+
+def _monitor_rows(path: Path) -> list[tuple[str, str]]:
+    lines = path.read_text().splitlines()[2:]  # the JSON header and the column names
+    return [tuple(line.split(",")[:2]) for line in lines]  # reward, length (not the wall time)
+
+
+def test_training_in_two_env_processes_is_deterministic(tmp_path: Path) -> None:
+    tiny = {"n_steps": 32, "batch_size": 32, "n_epochs": 1}
+    s = AttackSettings(attack="sparse", victim="zoo:ppo-paper", env="robustdrive/LeftTurn-v0", n_envs=2,
+                       timesteps=128, budget=2, hyperparams=tiny)  # fmt: skip
+    runs = [train_adversary(s, tmp_path / f"run{i}") for i in range(2)]
+    first, second = (_policy_tensors(p) for p in runs)
+    assert first.keys() == second.keys()
+    assert all(torch_equal(first[k], second[k]) for k in first)
+    rows = [_monitor_rows(p.parent / "monitor.csv") for p in runs]
+    assert rows[0] == rows[1] and len(rows[0]) >= 2  # episodes of both env processes, in one monitor
+
+
+def torch_equal(a: Any, b: Any) -> bool:
+    import torch
+
+    return bool(torch.equal(a, b))
+
+
 def test_a_short_training_raises_the_collision_rate_above_no_attack(tmp_path: Path) -> None:
     """AMA against the yielding gap driver: 4,096 steps, play-out credit, a switch that starts mostly off.
 
@@ -60,6 +94,7 @@ def test_a_short_training_raises_the_collision_rate_above_no_attack(tmp_path: Pa
         playout=True,
         switch_bias=-1.0,
         hyperparams=FAST_PPO,
+        n_envs=1,  # the budget above was found with one env: 16 updates of 256 steps
         **base,
     )
     attacked = run_attack(s, tmp_path / "ama").summary
