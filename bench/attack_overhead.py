@@ -1,6 +1,7 @@
 """Attack cost: µs per perturbation (FGSM, PGD-10, batch 1) on a zoo victim, AdversaryEnv steps/s
-against the plain env, and the wall time of the paper's 12,000 adversary training steps. A benchmark
-script, not a test. Targets: FGSM ≤ 100 µs, PGD-10 ≤ 1 ms, adversary training ≤ 30 s.
+against the plain env, and the wall time of the paper's 12,000 adversary training steps in one env
+process and in two (the default). A benchmark script, not a test. Targets: FGSM ≤ 100 µs, PGD-10 ≤ 1 ms,
+adversary training ≤ 30 s.
 
 It also prices FGSM's network passes at an attacked step: the clean action plus a separate gradient
 (forward, forward, backward) against the attacker's one pass (the clean forward's graph, then backward),
@@ -158,12 +159,15 @@ def main(argv: list[str] | None = None) -> int:
         fig["plain_steps_per_s"] / fig["adversary_env_fgsm_every_step_steps_per_s"]
     )
 
-    settings = AttackSettings(attack="sparse", victim=args.victim, env=args.env, timesteps=args.timesteps)
-    with tempfile.TemporaryDirectory() as tmp:
-        t0 = time.perf_counter()
-        train_adversary(settings, Path(tmp))
-        fig["train_s"] = time.perf_counter() - t0
+    for n_envs, key in ((1, "train_s_one_process"), (2, "train_s")):  # "train_s": the default, two
+        settings = AttackSettings(attack="sparse", victim=args.victim, env=args.env, timesteps=args.timesteps,
+                                  n_envs=n_envs)  # fmt: skip
+        with tempfile.TemporaryDirectory() as tmp:
+            t0 = time.perf_counter()
+            train_adversary(settings, Path(tmp))
+            fig[key] = time.perf_counter() - t0
     fig["train_steps_per_s"] = args.timesteps / fig["train_s"]
+    fig["train_two_processes_speedup"] = fig["train_s_one_process"] / fig["train_s"]
 
     for key, value in fig.items():
         target = TARGETS.get(key)
