@@ -63,8 +63,11 @@ class AttackSettings:
     #: Seed of the adversary's training (model and env).
     seed: int = field(default=0, metadata=_flag("adversary training seed", type=int))
     #: Env processes the adversary trains in (one SUMO each; 1: in this process, as the paper's recipe).
+    #: A benchmark grid keeps 1 (its workers fill the cores with jobs); the CLI runs one job, so it trains
+    #: in 2 unless told (``--n-envs``).
     n_envs: int = field(
-        default=2, metadata=_flag("adversary training env processes (one SUMO each)", type=int)
+        default=1,
+        metadata=_flag("adversary training env processes (one SUMO each)", type=int, default=2),
     )
     #: Evaluation episodes, seeds ``eval_seed ..``.
     episodes: int = field(default=100, metadata=_flag("evaluation episodes", type=int))

@@ -106,21 +106,22 @@ def test_attack_and_detect_take_every_attack_flag_with_one_meaning() -> None:
 
     argv = (  # noqa: SIM905 (a command line reads best as one)
         "--victim zoo:ppo --attack timed --scenario flow1 --pg pgd --epsilon 0.05 --pgd-steps 3 --budget 3 "
-        "--budget-test 2 --timesteps 64 --seed 4 --episodes 7 --eval-seed 11 --plain-obs --no-clip --playout "
-        "--counterfactual --switch-bias -0.5 --ppo n_steps=64 gamma=0.9 --force --hindsight-lengths 1 2 "
-        "--detector-file d.npz"
+        "--budget-test 2 --timesteps 64 --seed 4 --n-envs 3 --episodes 7 --eval-seed 11 --plain-obs "
+        "--no-clip --playout --counterfactual --switch-bias -0.5 --ppo n_steps=64 gamma=0.9 --force "
+        "--hindsight-lengths 1 2 --detector-file d.npz"
     ).split()
     parser = build_parser()
     on_attack = _attack_settings(parser.parse_args(["attack", *argv]))
     on_detect = _attack_settings(parser.parse_args(["detect", *argv]))
     assert on_attack == on_detect == AttackSettings(
         attack="timed", victim="zoo:ppo", env="robustdrive/LeftTurn-v2", scenario="flow1", pg="pgd",
-        epsilon=0.05, pgd_steps=3, budget=3, budget_test=2, timesteps=64, seed=4, episodes=7, eval_seed=11,
-        augmented=False, clip=False, playout=True, counterfactual=True, switch_bias=-0.5,
+        epsilon=0.05, pgd_steps=3, budget=3, budget_test=2, timesteps=64, seed=4, n_envs=3, episodes=7,
+        eval_seed=11, augmented=False, clip=False, playout=True, counterfactual=True, switch_bias=-0.5,
         hyperparams={"n_steps": 64, "gamma": 0.9}, force=True, hindsight_lengths=(1, 2), detector="d.npz",
     )  # fmt: skip
     assert {name for name, *_ in FLAGS} == {f.name for f in dataclasses.fields(AttackSettings)}
-    # No flag given: the dataclass's own defaults, the env read from the checkpoint.
+    # No flag given: the dataclass's own defaults, the env read from the checkpoint, and training in two
+    # env processes (one command is one job: it has both cores).
     for command in ("attack", "detect"):
         bare = _attack_settings(parser.parse_args([command, "--victim", "zoo:ppo"]))
-        assert bare == AttackSettings(victim="zoo:ppo", env="robustdrive/LeftTurn-v2")
+        assert bare == AttackSettings(victim="zoo:ppo", env="robustdrive/LeftTurn-v2", n_envs=2)

@@ -94,7 +94,6 @@ def test_a_short_training_raises_the_collision_rate_above_no_attack(tmp_path: Pa
         playout=True,
         switch_bias=-1.0,
         hyperparams=FAST_PPO,
-        n_envs=1,  # the budget above was found with one env: 16 updates of 256 steps
         **base,
     )
     attacked = run_attack(s, tmp_path / "ama").summary

@@ -77,7 +77,7 @@ def test_resolved_key_is_sensitive_to_every_attack_setting() -> None:
     changed = {
         "attack": "random", "victim": "zoo:sac-paper", "env": "robustdrive/LeftTurn-v1", "scenario": "flow1",
         "pg": "pgd", "epsilon": 0.2, "pgd_steps": 3, "budget": 4, "budget_test": 2, "timesteps": 65,
-        "seed": 7, "n_envs": 1, "episodes": 4, "eval_seed": 11, "augmented": False, "clip": False,
+        "seed": 7, "n_envs": 2, "episodes": 4, "eval_seed": 11, "augmented": False, "clip": False,
         "playout": True, "counterfactual": True, "switch_bias": -1.0, "hyperparams": {"n_steps": 32},
         "force": True, "hindsight_lengths": [1],
     }  # fmt: skip

@@ -1,0 +1,35 @@
+"""AttackSettings as plain data: what a run folder's config.yaml and a cell's key are made of."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import yaml
+
+from robustdrive.attack_settings import AttackSettings
+
+#: A value other than the default for every field.
+OTHER = {
+    "attack": "timed", "victim": "zoo:sac", "env": "robustdrive/LeftTurn-v1", "scenario": "flow2",
+    "pg": "pgd", "epsilon": 0.05, "pgd_steps": 3, "budget": 2, "budget_test": 1, "timesteps": 64, "seed": 3,
+    "n_envs": 2, "episodes": 9, "eval_seed": 12, "augmented": False, "clip": False, "playout": True,
+    "counterfactual": True, "switch_bias": -0.5, "hyperparams": {"n_steps": 32}, "force": True,
+    "hindsight_lengths": (1, 3), "detector": "d.npz",
+}  # fmt: skip
+
+
+def test_every_field_survives_the_round_trip_through_yaml() -> None:
+    fields = {f.name for f in dataclasses.fields(AttackSettings)}
+    assert set(OTHER) == fields, "a new field needs a value here"
+    for s in (AttackSettings(), AttackSettings(**OTHER)):
+        assert AttackSettings.from_dict(yaml.safe_load(yaml.safe_dump(s.to_dict()))) == s
+    for name, value in OTHER.items():  # each field alone, so no other one can mask it
+        s = dataclasses.replace(AttackSettings(), **{name: value})
+        assert AttackSettings.from_dict(s.to_dict()) == s, name
+
+
+def test_fields_added_later_are_left_out_at_the_value_earlier_runs_had() -> None:
+    """A run folder written before ``detector`` and ``n_envs`` existed still matches its settings."""
+    plain = AttackSettings().to_dict()
+    assert "detector" not in plain and "n_envs" not in plain
+    assert AttackSettings(n_envs=2).to_dict()["n_envs"] == 2
