@@ -70,8 +70,6 @@ def load_attack_victim(spec: str, env: Any) -> Any:
 
 def make_adversary_env(s: AttackSettings, attack: Attack, config: AdversaryConfig) -> AdversaryEnv:
     """The driving env, the frozen victim and the generator, wrapped for the adversary."""
-    import gymnasium as gym
-
     import robustdrive  # noqa: F401  (registers the env ids in a worker)
 
     if s.env is None:
