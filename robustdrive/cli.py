@@ -269,18 +269,18 @@ def cmd_train_victim(args: argparse.Namespace) -> int:
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     try:
         if args.resume:
-            flags = ("config", "seed", "timesteps", "env", "scenario")
-            given = [f"--{k}" for k in flags if getattr(args, k) is not None]
+            flags = ("config", "seed", "timesteps", "env", "scenario", "n_envs")
+            given = [f"--{k.replace('_', '-')}" for k in flags if getattr(args, k) is not None]
             if given:
                 raise ValueError(f"--resume continues the run's own config; drop {' '.join(given)}")
             run = resume_victim(Path(args.resume))
         else:
             config = load_victim_config(args.algo, args.config, seed=args.seed, timesteps=args.timesteps,
-                                        env=args.env, scenario=args.scenario)  # fmt: skip
+                                        env=args.env, scenario=args.scenario, n_envs=args.n_envs)  # fmt: skip
             dagger = "DAgger from the gap driver, then " if config.imitation else ""
             print(
                 f"training {config.algo} on {config.env} ({config.scenario}): {dagger}{config.timesteps} RL "
-                f"steps, seed {config.seed}"
+                f"steps in {config.n_envs} env process(es), seed {config.seed}"
             )
             run = train_victim(config, Path(args.out))
     except TrainingInterrupted as stop:
@@ -380,6 +380,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--timesteps", type=int, default=None)
     p.add_argument("--env", default=None, choices=sorted(ENV_IDS))
     p.add_argument("--scenario", default=None, help="preset or YAML (default: the config's, else 'default')")
+    p.add_argument(
+        "--n-envs", type=int, default=None, help="env processes of RL training (default: the config's, 1)"
+    )
     p.add_argument("--out", default="runs/victims", help="parent folder of the run folder")
     p.set_defaults(func=cmd_train_victim)
 

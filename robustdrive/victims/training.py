@@ -31,6 +31,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 import torch
 import yaml
@@ -39,7 +40,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
-from stable_baselines3.common.vec_env import SubprocVecEnv, VecEnv
+from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
 
 from robustdrive import seeds
 from robustdrive.config import check_keys
@@ -92,6 +93,9 @@ class VictimConfig:
     #: RL steps during which the actor stays frozen and only the critics learn: an imitated actor would
     #: otherwise follow an untrained critic's gradients away from what it imitated.
     freeze_actor_steps: int = 0
+    #: Env processes RL training steps (one SUMO each). More than one puts each in a subprocess (and
+    #: DAgger in an env of its own in this process); SB3 then takes ``n_envs`` env steps a step.
+    n_envs: int = 1
 
     def __post_init__(self) -> None:
         if self.algo not in ALGOS:
@@ -104,6 +108,8 @@ class VictimConfig:
             raise ValueError("hyperparams.bc_weight needs demonstrations: add an imitation: section")
         if self.checkpoint_every < 0 or self.curve_every < 0:
             raise ValueError("checkpoint_every and curve_every must be >= 0")
+        if self.n_envs < 1:
+            raise ValueError(f"n_envs must be >= 1, got {self.n_envs}")
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> VictimConfig:
@@ -245,7 +251,7 @@ def _train(
     torch.set_num_threads(1)
     start = state["timesteps"] if state else 0
     train_seed = seeds.VICTIM_TRAINING.at(config.seed + start)
-    env = make_vec_env(config.env, 1, seed=train_seed, env_kwargs={"scenario": config.scenario})
+    env = make_vec_env(config.env, config.n_envs, seed=train_seed, env_kwargs={"scenario": config.scenario})
     eval_env = subprocess_env(config.env, config.scenario)
     try:
         model = _new_model(config, run, env) if state is None else _resumed_model(config, run, state, env)
@@ -279,7 +285,14 @@ def _new_model(config: VictimConfig, run: Path, env: VecEnv) -> BaseAlgorithm:
                                     tensorboard_log=str(run / "tb"), verbose=0,
                                     **_hyperparams(config.hyperparams))  # fmt: skip
     if config.imitation:
-        _imitate(model, env.envs[0], config, run)  # type: ignore[attr-defined]
+        if isinstance(env, DummyVecEnv):  # the one libsumo env of this process
+            _imitate(model, env.envs[0], config, run)
+        else:
+            imitation_env = gym.make(config.env, scenario=config.scenario)
+            try:
+                _imitate(model, imitation_env, config, run)
+            finally:
+                imitation_env.close()
     return model
 
 
@@ -344,7 +357,9 @@ class Curve(BaseCallback):
         self.rows: list[dict[str, float]] = list(rows or [])
 
     def _on_step(self) -> bool:
-        if self.every and self.num_timesteps % self.every == 0:
+        # A point at each multiple of ``every`` crossed (with n envs, num_timesteps moves n at a time).
+        steps, n = self.num_timesteps, self.training_env.num_envs
+        if self.every and steps // self.every > (steps - n) // self.every:
             self._point()
         return True
 
@@ -415,7 +430,8 @@ class FrozenActor(BaseCallback):
 
     def _on_step(self) -> bool:
         # Strictly after: the update that ends the rollout reaching the limit is still frozen.
-        if self.num_timesteps == self.steps + 1:
+        steps, n = self.num_timesteps, self.training_env.num_envs
+        if steps > self.steps >= steps - n:
             self._set(True)
         return True
 
