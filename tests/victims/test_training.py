@@ -28,8 +28,8 @@ class ActorTrainable(BaseCallback):
 def test_two_env_processes_keep_the_curve_points_and_the_actor_freeze(tmp_path: Path) -> None:
     tiny = {"n_steps": 32, "batch_size": 64, "n_epochs": 1}
     config = VictimConfig(algo="ppo", env="robustdrive/LeftTurn-v0", timesteps=256, n_envs=2,
-                          hyperparams=tiny, eval_episodes=2, curve_every=100, curve_episodes=1, checkpoint_every=0,
-                          freeze_actor_steps=101)  # fmt: skip
+                          hyperparams=tiny, eval_episodes=2, curve_every=100, curve_episodes=1,
+                          checkpoint_every=0, freeze_actor_steps=101)  # fmt: skip
     probe = ActorTrainable()
     run = train_victim(config, tmp_path, command="test", callback=probe)
     with (run / "curve.csv").open() as fh:
