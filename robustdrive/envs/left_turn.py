@@ -23,7 +23,7 @@ import logging
 import math
 import os
 from dataclasses import dataclass, field
-from typing import Any, SupportsFloat
+from typing import Any, NamedTuple, SupportsFloat
 
 import gymnasium as gym
 import numpy as np
@@ -141,6 +141,44 @@ class _Path:
         return self.arcs[-1]
 
 
+class _Seen(NamedTuple):
+    """A vehicle within sensor range at a snapshot."""
+
+    x: float
+    y: float
+    angle: float
+    speed: float
+    lane: str
+    lane_position: float
+    type: str
+
+
+class _Reach(NamedTuple):
+    """Distances from the ego's front (m; squared: m²) within which a vehicle of one type matters."""
+
+    #: A footprint overlap is possible.
+    hit2: float
+    #: An overlap, or a collision SUMO reports, is possible in the next sub-step (>= hit2).
+    near2: float
+    #: It can come within ``near`` during one decision (see LeftTurnEnv._candidates).
+    decision2: float
+    decision: float
+
+
+class _LaneInfo(NamedTuple):
+    edge: str
+    length: float
+    internal: bool
+    #: The lanes a vehicle must be on to be on this lane after one step (see LeftTurnEnv._danger).
+    related: frozenset[str]
+
+
+class _LaneGraph(NamedTuple):
+    edge: dict[str, str]
+    succ: dict[str, list[str]]
+    pred: dict[str, list[str]]
+
+
 class LeftTurnEnv(gym.Env[np.ndarray, np.ndarray]):
     """Unprotected left turn across oncoming traffic at an unsignalized priority junction.
 
@@ -189,11 +227,31 @@ class LeftTurnEnv(gym.Env[np.ndarray, np.ndarray]):
         self._zones: list[ConflictZone] = []
         self._depart_pos = 0.0
         self._sumo_seed = -1
+        #: The ego and the vehicles within sensor range at the last snapshot (see _snapshot).
         self._ego: dict[int, Any] = {}
-        self._near: dict[str, dict[int, Any]] = {}
+        self._near: dict[str, _Seen] = {}
+        self._snap_at = -1
+        self._snap_time = -1.0
+        self._sim_time = 0.0
+        #: What replays this episode: (state, SUMO seed, extra steps, insertion steps) and every speed
+        #: command since the ego's first observation (see _replay).
+        self._episode: tuple[int, int, int, int] = (0, 0, 0, 0)
+        self._commands: list[float] = []
+        #: How many decisions were observed by replaying the episode (see _end_early); 0 in practice.
+        self.replays = 0
+        self._prev_lane = ""
+        self._prev_lane_pos = 0.0
         self._cleared = False
         self._episode_over = False
         self._exit_length = math.inf
+        self._errors: tuple[type[BaseException], ...] = ()
+        self._reach_cache: dict[str, _Reach] = {}
+        self._lane_infos: dict[str, _LaneInfo] = {}
+        self._lane_graph = _LaneGraph({}, {}, {})
+        self._scale = 1.0
+        #: The vehicle types of every vehicle in the simulation since its last load (see _use_types).
+        self._types_in_use: set[str] = set()
+        self._far_is_far = False
 
     # ------------------------------------------------------------------ gymnasium API
     def reset(
@@ -202,13 +260,14 @@ class LeftTurnEnv(gym.Env[np.ndarray, np.ndarray]):
         """Start an episode (see the module docstring for how seeds map to traffic)."""
         super().reset(seed=seed)
         try:
-            self._load()
+            k = self._load()
             extra = int(
                 self.np_random.integers(0, max(1, round(self.scenario.state_offset_window / self.dt)))
             )
             for _ in range(extra):
                 self._sim.step()
-            self._insert_ego()
+            inserted = self._insert_ego()
+            self._episode = (k, self._sumo_seed, extra, inserted)
         except sumo.error_types() as exc:
             raise sumo.SumoError(f"SUMO failed during reset: {exc}") from None
         self._step = 0
@@ -260,53 +319,124 @@ class LeftTurnEnv(gym.Env[np.ndarray, np.ndarray]):
         return min(max(a, -1.0), 1.0)
 
     def _simulate(self, accel: float) -> str | None:
-        """Run the sub-steps of one decision; return what ended the episode (see ``_check``), or None."""
-        tc = self._tc
-        vehicle = self._sim.vehicle
-        for _ in range(self.config.substeps):
-            self._speed_cmd = min(max(self._speed_cmd + accel * self.beta * self.dt, 0.0), self.v_max)
-            vehicle.setSpeed(EGO_ID, self._speed_cmd)
-            self._sim.step()
-            source = self._check(tc)
-            if source is not None:
-                return source
+        """Run the sub-steps of one decision; return what ended the episode, or None.
+
+        After every sub-step, in this order: SUMO's collision report (``"sumo"``), the ego gone from the
+        simulation (``"arrived"`` at the end of its route, else ``"vanished"``), the footprint overlap test
+        against every vehicle that can be near enough to overlap (``"footprint"``), and whether the ego
+        is through the turn. What the decision then observes is the state after its last sub-step, or,
+        when it ends early, after the last sub-step the ego was seen in one piece (the one before, on
+        ``"sumo"``/``"arrived"``/``"vanished"``). See :meth:`_candidates` for which vehicles are read.
+        """
+        sim = self._sim
+        vehicle, simulation = sim.vehicle, sim.simulation
+        set_speed, get_position = vehicle.setSpeed, vehicle.getPosition
+        get_lane, get_lane_position = vehicle.getLaneID, vehicle.getLanePosition
+        colliding, step = simulation.getCollidingVehiclesNumber, sim.step
+        departed, arrived = simulation.getDepartedNumber, simulation.getArrivedNumber
+        errors = self._errors
+        box = self.config.collision_radius
+        reaches = self._reaches
+        cands = self._candidates()
+        commands = self._commands
+        n = self.config.substeps
+        dv = accel * self.beta * self.dt
+        cmd = self._speed_cmd
+        for i in range(n):
+            cmd = min(max(cmd + dv, 0.0), self.v_max)
+            set_speed(EGO_ID, cmd)
+            step()
+            commands.append(cmd)
+            self._speed_cmd = cmd
+            if colliding() > 0 and self._ego_collided():
+                return self._end_early("sumo")
+            try:
+                ex, ey = get_position(EGO_ID)
+                lane = get_lane(EGO_ID)
+                lane_pos = get_lane_position(EGO_ID)
+            except errors:  # the ego left the simulation
+                info = self._lane_info(self._prev_lane)
+                reach_end = self._exit_length - self.v_max * self.dt - 1.0
+                on_exit = info.edge == EGO_OUT and self._prev_lane_pos >= reach_end
+                return self._end_early("arrived" if on_exit else "vanished")
+            if arrived() > 0:
+                for vid in simulation.getArrivedIDList():
+                    cands.pop(vid, None)
+            if departed() > 0:
+                for vid in simulation.getDepartedIDList():
+                    type_id = vehicle.getTypeID(vid)
+                    if type_id not in self._types_in_use:
+                        self._use_types([type_id])
+                    if vid != EGO_ID:
+                        cands[vid] = reaches(type_id)
+            near: list[str] = []
+            ego_angle: float | None = None
+            for vid, r in list(cands.items()):
+                try:
+                    x, y = get_position(vid)
+                except errors:  # removed by a collision of its own (reported in the next arrived list)
+                    del cands[vid]
+                    continue
+                dx, dy = x - ex, y - ey
+                d2 = dx * dx + dy * dy
+                if d2 > r.near2:
+                    continue
+                near.append(vid)
+                if d2 > r.hit2 or abs(dx) > box or abs(dy) > box:
+                    continue
+                if ego_angle is None:
+                    ego_angle = vehicle.getAngle(EGO_ID)
+                if self._overlaps((ex, ey), ego_angle, vid, (x, y)):
+                    self._snapshot()
+                    self._sim_time = float(simulation.getTime())
+                    return "footprint"
+            info = self._lane_info(lane)
+            if info.edge == EGO_OUT and lane_pos >= self.config.clear_distance:
+                self._cleared = True
+            self._prev_lane, self._prev_lane_pos = lane, lane_pos
+            if i == n - 1 or self._danger(info, lane_pos, min(max(cmd + dv, 0.0), self.v_max), near):
+                self._snapshot()  # the observation, or the state a collision in the next sub-step needs
+        self._sim_time = float(simulation.getTime())
         return None
 
-    def _check(self, tc: Any) -> str | None:
-        """After one sub-step: a collision source (SUMO's report, the ego vanished, a footprint
-        overlap), ``"arrived"`` if the ego drove off the end of its route, or None."""
-        sim = self._sim
-        if sim.simulation.getCollidingVehiclesNumber() > 0:
-            for c in sim.simulation.getCollisions():
-                if EGO_ID in (c.collider, c.victim):
-                    return "sumo"
-        ego = sim.vehicle.getSubscriptionResults(EGO_ID)
-        if not ego:
-            last = self._ego
-            reach_end = self._exit_length - self.v_max * self.dt - 1.0
-            if last and last[tc.VAR_ROAD_ID] == EGO_OUT and last[tc.VAR_LANEPOSITION] >= reach_end:
-                return "arrived"
-            return "vanished"
-        self._ego = ego
-        self._near = sim.vehicle.getContextSubscriptionResults(EGO_ID) or {}
-        ex, ey = ego[tc.VAR_POSITION]
-        length, width = self.scenario.ego_length, self.scenario.ego_width
-        reach = self.config.collision_radius
-        ego_box: tuple[geometry.Point, ...] | None = None
-        for vid, v in self._near.items():
-            if vid == EGO_ID:
-                continue
-            x, y = v[tc.VAR_POSITION]
-            if abs(x - ex) > reach or abs(y - ey) > reach:
-                continue
-            if ego_box is None:
-                ego_box = geometry.footprint((ex, ey), ego[tc.VAR_ANGLE], length, width)
-            ol, ow = self._dims_of(v[tc.VAR_TYPE])
-            if geometry.rectangles_overlap(ego_box, geometry.footprint((x, y), v[tc.VAR_ANGLE], ol, ow)):
-                return "footprint"
-        if ego[tc.VAR_ROAD_ID] == EGO_OUT and ego[tc.VAR_LANEPOSITION] >= self.config.clear_distance:
-            self._cleared = True
-        return None
+    def _ego_collided(self) -> bool:
+        return any(EGO_ID in (c.collider, c.victim) for c in self._sim.simulation.getCollisions())
+
+    def _end_early(self, source: str) -> str:
+        """The decision ends in the sub-step just simulated; observe the one before it (see _simulate)."""
+        self._sim_time = float(self._sim.simulation.getTime())
+        if self._snap_at != len(self._commands) - 1:
+            self._replay(len(self._commands) - 1)
+        return source
+
+    def _overlaps(self, ego_front: geometry.Point, ego_angle: float, vid: str, front: geometry.Point) -> bool:
+        vehicle = self._sim.vehicle
+        length, width = self._dims_of(vehicle.getTypeID(vid))
+        ego_box = geometry.footprint(ego_front, ego_angle, self.scenario.ego_length, self.scenario.ego_width)
+        other = geometry.footprint(front, vehicle.getAngle(vid), length, width)
+        return geometry.rectangles_overlap(ego_box, other)
+
+    def _danger(self, info: _LaneInfo, lane_pos: float, next_speed: float, near: list[str]) -> bool:
+        """Whether SUMO could report a collision of the ego, or the ego leave its route, in the next step.
+
+        Then the state is read now, so that a decision ending in the next sub-step can observe it (see
+        :meth:`_simulate`). SUMO detects collisions lane by lane: between consecutive vehicles on one
+        lane (counting a vehicle's back on the lanes behind its front), and, on junction-internal lanes,
+        between vehicles on mutually foe lanes. So while the ego stays fully on one normal lane during the
+        next step (its back on it, its front not reaching its end), only a vehicle that can be on that
+        lane after the step can collide with it: one on the same edge (it may change lanes), on a lane
+        leading into it, or on one it leads to. ``near`` holds every vehicle within reach of a collision
+        in one step (:meth:`_reach`). If the test is ever wrong, :meth:`_end_early` replays the episode.
+        """
+        length = self.scenario.ego_length
+        if lane_pos + next_speed * self.dt + 1.0 >= info.length:  # entering the next lane, or arriving
+            return True
+        if not near:
+            return False
+        if info.internal or lane_pos < length + 1.0:
+            return True
+        get_lane = self._sim.vehicle.getLaneID
+        return any(get_lane(vid) in info.related for vid in near)
 
     def _reward(self, collision: bool) -> float:
         """Eq. (10): r = v/v_max − c(s, a)."""
@@ -319,7 +449,7 @@ class LeftTurnEnv(gym.Env[np.ndarray, np.ndarray]):
             "cleared": self._cleared and not collision,
             "success": ended and self._cleared and not collision,
             "speed": self._last_speed,
-            "sim_time": float(self._sim.simulation.getTime()),
+            "sim_time": self._sim_time,
             "step": self._step,
             "sumo_seed": self._sumo_seed,
         }
@@ -335,11 +465,7 @@ class LeftTurnEnv(gym.Env[np.ndarray, np.ndarray]):
         ego = self._ego
         ex, ey = ego[tc.VAR_POSITION]
         me = VehicleState(ex, ey, ego[tc.VAR_ANGLE], ego[tc.VAR_SPEED])
-        others = [
-            VehicleState(v[tc.VAR_POSITION][0], v[tc.VAR_POSITION][1], v[tc.VAR_ANGLE], v[tc.VAR_SPEED])
-            for vid, v in self._near.items()
-            if vid != EGO_ID
-        ]
+        others = [VehicleState(v.x, v.y, v.angle, v.speed) for v in self._near.values()]
         feats = observation.paper_features(me, others, self.v_max)
         cars = observation.CARS_PER_LANE[self.config.observation]
         if cars:
@@ -349,11 +475,11 @@ class LeftTurnEnv(gym.Env[np.ndarray, np.ndarray]):
 
     def vehicle_positions(self) -> dict[str, tuple[float, float]]:
         """Positions (m) of the ego (``EGO_ID``) and every vehicle in sensor range at the last step."""
-        tc = self._tc
-        out = {vid: tuple(v[tc.VAR_POSITION]) for vid, v in self._near.items()}
+        out = {vid: (v.x, v.y) for vid, v in self._near.items()}
         if self._ego:
-            out[EGO_ID] = tuple(self._ego[tc.VAR_POSITION])
-        return out
+            x, y = self._ego[self._tc.VAR_POSITION]
+            out[EGO_ID] = (x, y)
+        return dict(sorted(out.items()))
 
     def lane_approaches(self) -> list[list[Approach]]:
         """Per oncoming lane (0 = rightmost): every car within sensor range not yet past the ego's path.
@@ -362,23 +488,134 @@ class LeftTurnEnv(gym.Env[np.ndarray, np.ndarray]):
         the ego's footprint covers (see :class:`ConflictZone`). The extended observation shows the first
         car of each lane; privileged scripted drivers read the whole list.
         """
-        tc = self._tc
         lanes: list[list[Approach]] = [[] for _ in self._lane_paths]
-        for vid, v in self._near.items():
-            if vid == EGO_ID:
-                continue
-            lane = v[tc.VAR_LANE_ID]
+        for v in self._near.values():
             for i, path in enumerate(self._lane_paths):
-                off = path.offsets.get(lane)
+                off = path.offsets.get(v.lane)
                 if off is None:
                     continue
-                d = self._crossings[i] - (off + v[tc.VAR_LANEPOSITION])
-                length = self._dims_of(v[tc.VAR_TYPE])[0]
+                d = self._crossings[i] - (off + v.lane_position)
+                length = self._dims_of(v.type)[0]
                 if d > -(self._zones[i].lane_to + length):
-                    lanes[i].append(Approach(d, v[tc.VAR_SPEED], length))
+                    lanes[i].append(Approach(d, v.speed, length))
         for cars in lanes:
             cars.sort(key=lambda a: a.distance)
         return lanes
+
+    def _snapshot(self) -> None:
+        """Read the ego and every vehicle within sensor range (what the observation shows) now.
+
+        The same vehicles, in the same order (by id), as a 200 m context subscription on the ego gives:
+        those whose front is within ``SENSOR_RANGE`` of the ego's front, by SUMO's own distance formula.
+        """
+        tc = self._tc
+        vehicle = self._sim.vehicle
+        get_position = vehicle.getPosition
+        pos = get_position(EGO_ID)
+        ex, ey = pos
+        self._ego = {
+            tc.VAR_POSITION: pos,
+            tc.VAR_ANGLE: vehicle.getAngle(EGO_ID),
+            tc.VAR_SPEED: vehicle.getSpeed(EGO_ID),
+            tc.VAR_ROAD_ID: vehicle.getRoadID(EGO_ID),
+            tc.VAR_LANEPOSITION: vehicle.getLanePosition(EGO_ID),
+            tc.VAR_DISTANCE: vehicle.getDistance(EGO_ID),
+        }
+        seen: list[tuple[str, float, float]] = []
+        sqrt, reach = math.sqrt, observation.SENSOR_RANGE
+        for vid in vehicle.getIDList():
+            x, y = get_position(vid)
+            dx, dy = ex - x, ey - y
+            if sqrt(dx * dx + dy * dy) <= reach and vid != EGO_ID:
+                seen.append((vid, x, y))
+        seen.sort()
+        near: dict[str, _Seen] = {}
+        for vid, x, y in seen:
+            angle, speed, lane = vehicle.getAngle(vid), vehicle.getSpeed(vid), vehicle.getLaneID(vid)
+            near[vid] = _Seen(x, y, angle, speed, lane, vehicle.getLanePosition(vid), vehicle.getTypeID(vid))
+        self._near = near
+        self._snap_at = len(self._commands)
+        self._snap_time = self._sim.simulation.getTime()
+
+    def _candidates(self) -> dict[str, _Reach]:
+        """Every vehicle that can come within reach of the ego (:meth:`_reach`) during the next decision.
+
+        Why this is all of them: in a decision of T seconds the ego's front moves at most v_max·T along
+        its lanes, another vehicle's at most its type's maximum speed times T (SUMO caps every speed
+        there) plus a sideways jump of at most the edge's width (a lane change), and a point on a lane
+        moves at most ``scale`` (a lane's shape length over its length, ≈ 1) times its lane position.
+        So a vehicle farther than ``_Reach.decision`` at the start cannot get nearer than its reach. The
+        vehicles are those of the last :meth:`_snapshot`, which is the current state (every decision ends
+        with one), and a vehicle beyond sensor range cannot get near (``_far_is_far``, checked for every
+        vehicle type in the simulation: all vehicles' at the episode's start, then each one departing);
+        vehicles inserted during the decision join as they depart.
+        """
+        if self._sim.simulation.getTime() != self._snap_time:  # SUMO was stepped outside step()
+            self._snapshot()
+            self._use_all_types()
+        ex, ey = self._ego[self._tc.VAR_POSITION]
+        reaches = self._reaches
+        if not self._far_is_far:
+            vehicle = self._sim.vehicle
+            return {vid: reaches(vehicle.getTypeID(vid)) for vid in vehicle.getIDList() if vid != EGO_ID}
+        out: dict[str, _Reach] = {}
+        for vid, v in self._near.items():
+            r = reaches(v.type)
+            dx, dy = v.x - ex, v.y - ey
+            if dx * dx + dy * dy <= r.decision2:
+                out[vid] = r
+        return out
+
+    def _use_all_types(self) -> None:
+        vehicle = self._sim.vehicle
+        self._use_types([vehicle.getTypeID(vid) for vid in vehicle.getIDList()])
+
+    def _use_types(self, type_ids: list[str]) -> None:
+        """Note vehicle types present in the simulation; decide whether sensor range bounds the candidates."""
+        self._types_in_use.update(type_ids)
+        limit = observation.SENSOR_RANGE
+        self._far_is_far = all(self._reaches(t).decision < limit for t in self._types_in_use)
+
+    def _reaches(self, type_id: str) -> _Reach:
+        """How near (to the ego's front) a vehicle of this type must be to matter; see :class:`_Reach`."""
+        r = self._reach_cache.get(type_id)
+        if r is None:
+            sc = self.scenario
+            length, width = self._dims_of(type_id)
+            speed = self._sim.vehicletype.getMaxSpeed(type_id)
+            # Every point of a footprint lies within hypot(length, width / 2) of its front (SUMO's position).
+            hit = math.hypot(sc.ego_length, sc.ego_width / 2) + math.hypot(length, width / 2) + 0.01
+            # A SUMO collision in the next step: both outlines (along curved lanes: within length + width/2
+            # of the front), one step of both at full speed, a lane change; doubled where cheap.
+            move = (self.v_max + speed) * self._scale
+            sumo_ = (sc.ego_length + sc.ego_width / 2) + (length + width / 2)
+            sumo_ += 2 * move * self.dt + 2 * sc.lane_width + 2.0
+            near = max(hit, sumo_)
+            decision = near + move * self.config.decision_period + (sc.lanes - 1) * sc.lane_width + 5.0
+            r = _Reach(hit * hit, near * near, decision * decision, decision)
+            self._reach_cache[type_id] = r
+        return r
+
+    def _lane_info(self, lane: str) -> _LaneInfo:
+        """Edge, length and the lanes a vehicle must be on to meet the ego on ``lane`` (see _danger)."""
+        info = self._lane_infos.get(lane)
+        if info is None:
+            lane_api = self._sim.lane
+            edge = lane_api.getEdgeID(lane)
+            graph = self._lane_graph
+            related = {m for m, e in graph.edge.items() if e == edge}
+            for m in list(related):
+                for links in (graph.succ, graph.pred):  # through the junction's internal lanes, both ways
+                    todo = list(links.get(m, ()))
+                    while todo:
+                        nxt = todo.pop()
+                        if nxt not in related:
+                            related.add(nxt)
+                            if nxt.startswith(":"):
+                                todo.extend(links.get(nxt, ()))
+            info = _LaneInfo(edge, lane_api.getLength(lane), lane.startswith(":"), frozenset(related))
+            self._lane_infos[lane] = info
+        return info
 
     # ------------------------------------------------------------------ SUMO plumbing
     def _sumo_args(self, seed: int) -> list[str]:
@@ -400,7 +637,7 @@ class LeftTurnEnv(gym.Env[np.ndarray, np.ndarray]):
             "--save-state.rng", "false",
         ]  # fmt: skip
 
-    def _load(self) -> None:
+    def _load(self) -> int:
         """Reload SUMO with a seed from ``np_random`` and restore a warmed-up state drawn from the pool.
 
         ``load(--seed X)`` reseeds SUMO's random streams and the state (saved without its RNG) restores
@@ -425,27 +662,30 @@ class LeftTurnEnv(gym.Env[np.ndarray, np.ndarray]):
             os.replace(tmp, state)
         self._start(self._sumo_seed)
         self._sim.simulation.loadState(str(state))
+        return k
 
     def _start(self, seed: int) -> None:
         first = not self._sim.running
         self._sim.start(self._sumo_args(seed))
         if first:
             self._tc = self._sim.constants
+            self._errors = sumo.error_types()
             self._read_geometry()
         self._ego_present = False
         self._dims.clear()
+        self._reach_cache.clear()
+        self._types_in_use.clear()
+        self._far_is_far = False
 
-    def _insert_ego(self) -> None:
-        tc = self._tc
+    def _insert_ego(self) -> int:
+        """Insert the ego, take its first snapshot; return the steps SUMO took to insert it."""
         vehicle = self._sim.vehicle
-        lane = self.scenario.lanes - 1
-        vehicle.add(
-            EGO_ID, EGO_ROUTE, typeID=EGO_TYPE, depart="now", departLane=str(lane),
-            departPos=f"{self._depart_pos:.3f}", departSpeed="0",
-        )  # fmt: skip
+        self._add_ego()
         # A car already on the ego's arm can block the insertion for a while (SUMO keeps it pending
         # until the car behind could still brake for it); give it INSERT_WAIT seconds.
-        for _ in range(round(INSERT_WAIT / self.dt)):
+        waited = 0
+        while waited < round(INSERT_WAIT / self.dt):
+            waited += 1
             self._sim.step()
             if EGO_ID in vehicle.getIDList():
                 break
@@ -456,35 +696,91 @@ class LeftTurnEnv(gym.Env[np.ndarray, np.ndarray]):
                 f"within {INSERT_WAIT} s (blocked or invalid depart); check ego_start_distance and the "
                 "traffic on the ego's arm"
             )
-        vehicle.setSpeedMode(EGO_ID, 0)
-        vehicle.setLaneChangeMode(EGO_ID, 0)
-        vehicle.setSpeed(EGO_ID, 0.0)
-        vars_ = [
-            tc.VAR_POSITION,
-            tc.VAR_ANGLE,
-            tc.VAR_SPEED,
-            tc.VAR_ROAD_ID,
-            tc.VAR_LANEPOSITION,
-            tc.VAR_DISTANCE,
-        ]
-        vehicle.subscribe(EGO_ID, vars_)
-        vehicle.subscribeContext(
-            EGO_ID, tc.CMD_GET_VEHICLE_VARIABLE, observation.SENSOR_RANGE,
-            [tc.VAR_POSITION, tc.VAR_ANGLE, tc.VAR_SPEED, tc.VAR_LANE_ID, tc.VAR_LANEPOSITION, tc.VAR_TYPE],
-        )  # fmt: skip
-        self._sim.step()  # subscriptions deliver results from the next step on
+        self._control_ego()
+        self._sim.step()  # the first observed state
         self._ego_present = True
         self._speed_cmd = 0.0
-        if self._check(tc) is not None:
+        self._commands = []
+        if self._first_check() is not None:
             raise EgoInsertionError(
                 "the ego collided at insertion; check the scenario's traffic near its start"
             )
+        return waited
+
+    def _add_ego(self) -> None:
+        lane = self.scenario.lanes - 1
+        self._sim.vehicle.add(
+            EGO_ID, EGO_ROUTE, typeID=EGO_TYPE, depart="now", departLane=str(lane),
+            departPos=f"{self._depart_pos:.3f}", departSpeed="0",
+        )  # fmt: skip
+
+    def _control_ego(self) -> None:
+        vehicle = self._sim.vehicle
+        vehicle.setSpeedMode(EGO_ID, 0)
+        vehicle.setLaneChangeMode(EGO_ID, 0)
+        vehicle.setSpeed(EGO_ID, 0.0)
+
+    def _first_check(self) -> str | None:
+        """The checks of :meth:`_simulate` on the state the episode starts from (all vehicles in range)."""
+        self._sim_time = float(self._sim.simulation.getTime())
+        if self._sim.simulation.getCollidingVehiclesNumber() > 0 and self._ego_collided():
+            return "sumo"
+        if EGO_ID not in self._sim.vehicle.getIDList():
+            return "vanished"
+        self._snapshot()
+        self._use_all_types()
+        tc = self._tc
+        ego = self._ego
+        ex, ey = ego[tc.VAR_POSITION]
+        reach = self.config.collision_radius
+        ego_box: tuple[geometry.Point, ...] | None = None
+        for v in self._near.values():
+            if abs(v.x - ex) > reach or abs(v.y - ey) > reach:
+                continue
+            if ego_box is None:
+                ego_box = geometry.footprint((ex, ey), ego[tc.VAR_ANGLE], self.scenario.ego_length,
+                                             self.scenario.ego_width)  # fmt: skip
+            ol, ow = self._dims_of(v.type)
+            if geometry.rectangles_overlap(ego_box, geometry.footprint((v.x, v.y), v.angle, ol, ow)):
+                return "footprint"
+        road, lane_pos = ego[tc.VAR_ROAD_ID], ego[tc.VAR_LANEPOSITION]
+        if road == EGO_OUT and lane_pos >= self.config.clear_distance:
+            self._cleared = True
+        self._prev_lane, self._prev_lane_pos = self._sim.vehicle.getLaneID(EGO_ID), lane_pos
+        return None
+
+    def _replay(self, target: int) -> None:
+        """Re-simulate this episode to ``target`` sub-steps after its first observation and snapshot it.
+
+        The fallback of :meth:`_end_early` when the state before a collision was not read (``_danger``
+        said no collision could come): reload the episode's state and SUMO seed, redo its extra wait and
+        the ego's insertion, and replay the speed commands. Exact unless something outside the env
+        changed the simulation during the episode.
+        """
+        self.replays += 1
+        log.debug("replaying %d sub-steps of the episode to observe the step before its end", target)
+        assert self._files is not None
+        k, sumo_seed, extra, inserted = self._episode
+        sim = self._sim
+        sim.start(self._sumo_args(sumo_seed))
+        sim.simulation.loadState(str(self._files.states / f"warm_{k}.sbx"))
+        for _ in range(extra):
+            sim.step()
+        self._add_ego()
+        for _ in range(inserted):
+            sim.step()
+        self._control_ego()
+        sim.step()
+        for cmd in self._commands[:target]:
+            sim.vehicle.setSpeed(EGO_ID, cmd)
+            sim.step()
+        commands, self._commands = self._commands, self._commands[:target]
+        self._snapshot()
+        self._commands = commands
 
     def _remove_ego(self) -> None:
         vehicle = self._sim.vehicle
         if EGO_ID in vehicle.getIDList():
-            vehicle.unsubscribeContext(EGO_ID, self._tc.CMD_GET_VEHICLE_VARIABLE, observation.SENSOR_RANGE)
-            vehicle.unsubscribe(EGO_ID)
             vehicle.remove(EGO_ID)
             self._sim.step()  # the ID is free again after the removal takes effect
         self._ego_present = False
@@ -535,7 +831,8 @@ class LeftTurnEnv(gym.Env[np.ndarray, np.ndarray]):
         return _Path(lanes, offsets, points, arcs)
 
     def _read_geometry(self) -> None:
-        """Conflict points of the ego's path with each oncoming lane, from the loaded net."""
+        """Conflict points of the ego's path with each oncoming lane, and the lane graph, from the net."""
+        self._read_lane_graph()
         lanes = self.scenario.lanes
         ego_path = self._lane_path(f"{EGO_IN}_{lanes - 1}", EGO_OUT)
         self._lane_paths = [self._lane_path(f"{ONCOMING_IN}_{i}", "S_out") for i in range(lanes)]
@@ -567,6 +864,25 @@ class LeftTurnEnv(gym.Env[np.ndarray, np.ndarray]):
         self._exit_length = self._sim.lane.getLength(ego_path.lanes[-1])
         approach_len = self._sim.lane.getLength(f"{EGO_IN}_{lanes - 1}")
         self._depart_pos = approach_len - self.scenario.ego_start_distance
+
+    def _read_lane_graph(self) -> None:
+        """Every lane's edge and links (through internal lanes), and the largest shape-to-length ratio."""
+        lane_api = self._sim.lane
+        edge: dict[str, str] = {}
+        succ: dict[str, list[str]] = {}
+        pred: dict[str, list[str]] = {}
+        scale = 1.0
+        for lane in lane_api.getIDList():
+            edge[lane] = lane_api.getEdgeID(lane)
+            for link in lane_api.getLinks(lane):
+                nxt = link[4] if link[4] and link[4] != lane else link[0]  # via the internal lane, if any
+                succ.setdefault(lane, []).append(nxt)
+                pred.setdefault(nxt, []).append(lane)
+            shape = [tuple(p) for p in lane_api.getShape(lane)]
+            scale = max(scale, geometry.polyline_length(shape) / max(lane_api.getLength(lane), 1e-9))
+        self._lane_graph = _LaneGraph(edge, succ, pred)
+        self._lane_infos.clear()
+        self._scale = scale * 1.01
 
     @property
     def conflict_zones(self) -> list[ConflictZone]:
