@@ -139,6 +139,7 @@ class Simulation:
             libsumo.start(cmd)
         except error_types() as exc:
             raise SumoError(f"SUMO failed to start: {exc}; check the scenario files and options") from None
+        hold_xml_parser()
         self._conn = libsumo
         _libsumo_owner = weakref.ref(self)
 
@@ -197,6 +198,47 @@ class Simulation:
     def __del__(self) -> None:
         with contextlib.suppress(Exception):  # at interpreter shutdown modules may already be gone
             self.close()
+
+
+#: Xerces-C namespaces whose ``XMLPlatformUtils::Initialize`` :func:`hold_xml_parser` looks for.
+_XERCES_VERSIONS = ("3_2", "3_3", "3_1", "4_0")
+#: The rest of its mangled name: Initialize(const char*, const char*, PanicHandler*, MemoryManager*).
+_XERCES_INITIALIZE = "16XMLPlatformUtils10InitializeEPKcS2_PNS_12PanicHandlerEPNS_13MemoryManagerE"
+
+
+@cache
+def hold_xml_parser() -> bool:
+    """Keep libsumo's XML parser (Xerces-C) initialised for the rest of the process; whether it worked.
+
+    SUMO initialises Xerces at every ``load`` and terminates it when the simulation closes, and each
+    initialisation rebuilds Xerces' Unicode tables and transcoders: about a third of a ``load`` of the
+    left-turn scenario (5.7 -> 3.9 ms measured). Xerces counts initialisations, so one more reference,
+    taken here once libsumo has started, turns SUMO's later ones into counter updates. What SUMO parses
+    is unchanged. Best effort: it looks for the Xerces library libsumo loaded (``/proc/self/maps``) and
+    its entry point by name, and does nothing if either is missing (another platform or SUMO build).
+    """
+    import ctypes
+
+    try:
+        with open("/proc/self/maps") as f:
+            paths = {line.split()[-1] for line in f if "libxerces-c" in line and "/" in line}
+    except OSError:
+        return False
+    for path in sorted(paths):
+        try:
+            lib = ctypes.CDLL(path)
+        except OSError:
+            continue
+        for v in _XERCES_VERSIONS:
+            init = getattr(lib, f"_ZN11xercesc_{v}{_XERCES_INITIALIZE}", None)
+            if init is not None:
+                # Xerces is initialised already (libsumo started), so this only counts a reference.
+                init.argtypes = [ctypes.c_char_p, ctypes.c_char_p, ctypes.c_void_p, ctypes.c_void_p]
+                init.restype = None
+                init(b"en_US", None, None, None)
+                return True
+    log.debug("Xerces-C not found in this process; every SUMO load initialises its XML parser")
+    return False
 
 
 def libsumo_in_use() -> bool:
