@@ -46,7 +46,9 @@ that sees only the observation can tell whether it may go right behind the passi
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
@@ -70,6 +72,19 @@ class VehicleState:
     y: float
     angle: float
     speed: float
+
+
+class Located(Protocol):
+    """Anything with a vehicle's position (m), SUMO angle (deg) and speed (m/s), as VehicleState has."""
+
+    @property
+    def x(self) -> float: ...
+    @property
+    def y(self) -> float: ...
+    @property
+    def angle(self) -> float: ...
+    @property
+    def speed(self) -> float: ...
 
 
 @dataclass(frozen=True)
@@ -131,16 +146,18 @@ def _sector(bearing_left: float) -> int:
     return 5 if rear else 4
 
 
-def paper_features(ego: VehicleState, others: list[VehicleState], v_max: float) -> list[float]:
+def paper_features(ego: Located, others: Iterable[Located], v_max: float) -> list[float]:
     """The 26 paper features (see the module docstring)."""
-    nearest: list[tuple[float, float, VehicleState] | None] = [None] * len(SECTORS)
+    nearest: list[tuple[float, float, Located] | None] = [None] * len(SECTORS)
+    ex, ey, ego_angle = ego.x, ego.y, ego.angle
+    hypot, atan2, degrees = math.hypot, math.atan2, math.degrees
     for o in others:
-        dx, dy = o.x - ego.x, o.y - ego.y
-        dist = math.hypot(dx, dy)
+        dx, dy = o.x - ex, o.y - ey
+        dist = hypot(dx, dy)
         if dist > SENSOR_RANGE:
             continue
         # SUMO angles grow clockwise: negate so that positive means "to the ego's left".
-        bearing_left = -_wrap(math.degrees(math.atan2(dx, dy)) - ego.angle) if dist > 1e-9 else 0.0
+        bearing_left = -_wrap(degrees(atan2(dx, dy)) - ego_angle) if dist > 1e-9 else 0.0
         k = _sector(bearing_left)
         cur = nearest[k]
         if cur is None or dist < cur[0]:
