@@ -246,6 +246,8 @@ class LeftTurnEnv(gym.Env[np.ndarray, np.ndarray]):
         self._exit_length = math.inf
         self._errors: tuple[type[BaseException], ...] = ()
         self._reach_cache: dict[str, _Reach] = {}
+        #: The vehicles read after every sub-step of the current decision (see _candidates).
+        self._cands: dict[str, _Reach] = {}
         self._lane_infos: dict[str, _LaneInfo] = {}
         self._lane_graph = _LaneGraph({}, {}, {})
         self._scale = 1.0
@@ -335,9 +337,10 @@ class LeftTurnEnv(gym.Env[np.ndarray, np.ndarray]):
         colliding, step = simulation.getCollidingVehiclesNumber, sim.step
         departed, arrived = simulation.getDepartedNumber, simulation.getArrivedNumber
         errors = self._errors
-        box = self.config.collision_radius
-        reaches = self._reaches
-        cands = self._candidates()
+        box, clear_distance = self.config.collision_radius, self.config.clear_distance
+        reaches, lane_infos = self._reaches, self._lane_infos
+        missing: list[str] = []
+        cands = self._cands = self._candidates()
         commands = self._commands
         n = self.config.substeps
         dv = accel * self.beta * self.dt
@@ -371,11 +374,11 @@ class LeftTurnEnv(gym.Env[np.ndarray, np.ndarray]):
                         cands[vid] = reaches(type_id)
             near: list[str] = []
             ego_angle: float | None = None
-            for vid, r in list(cands.items()):
+            for vid, r in cands.items():
                 try:
                     x, y = get_position(vid)
-                except errors:  # removed by a collision of its own (reported in the next arrived list)
-                    del cands[vid]
+                except errors:  # gone without arriving: removed from outside the env
+                    missing.append(vid)
                     continue
                 dx, dy = x - ex, y - ey
                 d2 = dx * dx + dy * dy
@@ -390,11 +393,17 @@ class LeftTurnEnv(gym.Env[np.ndarray, np.ndarray]):
                     self._snapshot()
                     self._sim_time = float(simulation.getTime())
                     return "footprint"
-            info = self._lane_info(lane)
-            if info.edge == EGO_OUT and lane_pos >= self.config.clear_distance:
+            if missing:
+                for vid in missing:
+                    del cands[vid]
+                missing.clear()
+            info = lane_infos.get(lane) or self._lane_info(lane)
+            if info.edge == EGO_OUT and lane_pos >= clear_distance:
                 self._cleared = True
             self._prev_lane, self._prev_lane_pos = lane, lane_pos
-            if i == n - 1 or self._danger(info, lane_pos, min(max(cmd + dv, 0.0), self.v_max), near):
+            if i == n - 1 or (
+                self._danger(info, lane_pos, min(max(cmd + dv, 0.0), self.v_max), near, get_lane)
+            ):
                 self._snapshot()  # the observation, or the state a collision in the next sub-step needs
         self._sim_time = float(simulation.getTime())
         return None
@@ -416,7 +425,9 @@ class LeftTurnEnv(gym.Env[np.ndarray, np.ndarray]):
         other = geometry.footprint(front, vehicle.getAngle(vid), length, width)
         return geometry.rectangles_overlap(ego_box, other)
 
-    def _danger(self, info: _LaneInfo, lane_pos: float, next_speed: float, near: list[str]) -> bool:
+    def _danger(
+        self, info: _LaneInfo, lane_pos: float, next_speed: float, near: list[str], get_lane: Any
+    ) -> bool:
         """Whether SUMO could report a collision of the ego, or the ego leave its route, in the next step.
 
         Then the state is read now, so that a decision ending in the next sub-step can observe it (see
@@ -435,8 +446,8 @@ class LeftTurnEnv(gym.Env[np.ndarray, np.ndarray]):
             return False
         if info.internal or lane_pos < length + 1.0:
             return True
-        get_lane = self._sim.vehicle.getLaneID
-        return any(get_lane(vid) in info.related for vid in near)
+        related = info.related
+        return any(get_lane(vid) in related for vid in near)
 
     def _reward(self, collision: bool) -> float:
         """Eq. (10): r = v/v_max − c(s, a)."""
@@ -465,8 +476,7 @@ class LeftTurnEnv(gym.Env[np.ndarray, np.ndarray]):
         ego = self._ego
         ex, ey = ego[tc.VAR_POSITION]
         me = VehicleState(ex, ey, ego[tc.VAR_ANGLE], ego[tc.VAR_SPEED])
-        others = [VehicleState(v.x, v.y, v.angle, v.speed) for v in self._near.values()]
-        feats = observation.paper_features(me, others, self.v_max)
+        feats = observation.paper_features(me, self._near.values(), self.v_max)
         cars = observation.CARS_PER_LANE[self.config.observation]
         if cars:
             s_ego = self._depart_pos + ego[tc.VAR_DISTANCE]
