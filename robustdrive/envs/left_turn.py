@@ -254,6 +254,7 @@ class LeftTurnEnv(gym.Env[np.ndarray, np.ndarray]):
         #: The vehicle types of every vehicle in the simulation since its last load (see _use_types).
         self._types_in_use: set[str] = set()
         self._far_is_far = False
+        self._near_vars: list[int] = []
 
     # ------------------------------------------------------------------ gymnasium API
     def reset(
@@ -515,35 +516,27 @@ class LeftTurnEnv(gym.Env[np.ndarray, np.ndarray]):
     def _snapshot(self) -> None:
         """Read the ego and every vehicle within sensor range (what the observation shows) now.
 
-        The same vehicles, in the same order (by id), as a 200 m context subscription on the ego gives:
-        those whose front is within ``SENSOR_RANGE`` of the ego's front, by SUMO's own distance formula.
+        A 200 m context subscription on the ego, taken and dropped at once: SUMO evaluates it when it
+        is made, and does not again at every later step. So these are exactly the vehicles, variables
+        and order (by id) that a permanent subscription, read after this step, gave.
         """
         tc = self._tc
         vehicle = self._sim.vehicle
-        get_position = vehicle.getPosition
-        pos = get_position(EGO_ID)
-        ex, ey = pos
+        domain, reach = tc.CMD_GET_VEHICLE_VARIABLE, observation.SENSOR_RANGE
+        vehicle.subscribeContext(EGO_ID, domain, reach, self._near_vars)
+        seen = vehicle.getContextSubscriptionResults(EGO_ID)
+        vehicle.unsubscribeContext(EGO_ID, domain, reach)
+        p, a, v, lane, lp, t = self._near_vars
+        e = seen[EGO_ID]  # the ego is within 0 m of itself
         self._ego = {
-            tc.VAR_POSITION: pos,
-            tc.VAR_ANGLE: vehicle.getAngle(EGO_ID),
-            tc.VAR_SPEED: vehicle.getSpeed(EGO_ID),
-            tc.VAR_ROAD_ID: vehicle.getRoadID(EGO_ID),
-            tc.VAR_LANEPOSITION: vehicle.getLanePosition(EGO_ID),
+            p: e[p], a: e[a], v: e[v], tc.VAR_ROAD_ID: vehicle.getRoadID(EGO_ID), lp: e[lp],
             tc.VAR_DISTANCE: vehicle.getDistance(EGO_ID),
+        }  # fmt: skip
+        self._near = {
+            vid: _Seen(r[p][0], r[p][1], r[a], r[v], r[lane], r[lp], r[t])
+            for vid, r in seen.items()
+            if vid != EGO_ID
         }
-        seen: list[tuple[str, float, float]] = []
-        sqrt, reach = math.sqrt, observation.SENSOR_RANGE
-        for vid in vehicle.getIDList():
-            x, y = get_position(vid)
-            dx, dy = ex - x, ey - y
-            if sqrt(dx * dx + dy * dy) <= reach and vid != EGO_ID:
-                seen.append((vid, x, y))
-        seen.sort()
-        near: dict[str, _Seen] = {}
-        for vid, x, y in seen:
-            angle, speed, lane = vehicle.getAngle(vid), vehicle.getSpeed(vid), vehicle.getLaneID(vid)
-            near[vid] = _Seen(x, y, angle, speed, lane, vehicle.getLanePosition(vid), vehicle.getTypeID(vid))
-        self._near = near
         self._snap_at = len(self._commands)
         self._snap_time = self._sim.simulation.getTime()
 
@@ -678,8 +671,10 @@ class LeftTurnEnv(gym.Env[np.ndarray, np.ndarray]):
         first = not self._sim.running
         self._sim.start(self._sumo_args(seed))
         if first:
-            self._tc = self._sim.constants
+            self._tc = tc = self._sim.constants
             self._errors = sumo.error_types()
+            near = ("VAR_POSITION", "VAR_ANGLE", "VAR_SPEED", "VAR_LANE_ID", "VAR_LANEPOSITION", "VAR_TYPE")
+            self._near_vars = [getattr(tc, name) for name in near]
             self._read_geometry()
         self._ego_present = False
         self._dims.clear()
