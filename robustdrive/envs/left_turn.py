@@ -12,8 +12,14 @@ SUMO seed, reloads SUMO with that seed, restores the state, waits a seeded extra
 ego: the episode is then a function of ``s`` and the actions. A ``reset()`` without a seed does the
 same with the state and SUMO seed drawn from the env's generator, so the sequence of episodes after a
 seeded reset is a function of that seed too. (Continuing the running traffic instead would save a
-reload, ~15 ms an episode, but it is not reproducible: some SUMO random streams survive ``load`` and
-are not in a saved state, so the continued traffic depended on what the process had simulated before.)
+reload, ~8 ms an episode, but it is not reproducible: some SUMO random streams survive ``load`` and
+are not in a saved state, so the continued traffic depended on what the process had simulated before;
+it would also tie each unseeded episode to every action since the last seeded reset.)
+
+Reading SUMO. No subscription runs while SUMO steps: after each sub-step the env reads only what the
+checks need from the vehicles that can reach the ego in the decision (:meth:`LeftTurnEnv._simulate`,
+:meth:`LeftTurnEnv._candidates`), and the observed state once per decision (:meth:`LeftTurnEnv._snapshot`),
+with exactly the values the former permanent subscriptions gave (docs/environment.md).
 """
 
 from __future__ import annotations
@@ -358,7 +364,10 @@ class LeftTurnEnv(gym.Env[np.ndarray, np.ndarray]):
                 ex, ey = get_position(EGO_ID)
                 lane = get_lane(EGO_ID)
                 lane_pos = get_lane_position(EGO_ID)
-            except errors:  # the ego left the simulation
+            except errors:
+                if EGO_ID in vehicle.getIDList():
+                    raise
+                # The ego left the simulation.
                 info = self._lane_info(self._prev_lane)
                 reach_end = self._exit_length - self.v_max * self.dt - 1.0
                 on_exit = info.edge == EGO_OUT and self._prev_lane_pos >= reach_end
@@ -438,7 +447,7 @@ class LeftTurnEnv(gym.Env[np.ndarray, np.ndarray]):
         next step (its back on it, its front not reaching its end), only a vehicle that can be on that
         lane after the step can collide with it: one on the same edge (it may change lanes), on a lane
         leading into it, or on one it leads to. ``near`` holds every vehicle within reach of a collision
-        in one step (:meth:`_reach`). If the test is ever wrong, :meth:`_end_early` replays the episode.
+        in one step (:meth:`_reaches`). If the test is ever wrong, :meth:`_end_early` replays the episode.
         """
         length = self.scenario.ego_length
         if lane_pos + next_speed * self.dt + 1.0 >= info.length:  # entering the next lane, or arriving
@@ -541,7 +550,7 @@ class LeftTurnEnv(gym.Env[np.ndarray, np.ndarray]):
         self._snap_time = self._sim.simulation.getTime()
 
     def _candidates(self) -> dict[str, _Reach]:
-        """Every vehicle that can come within reach of the ego (:meth:`_reach`) during the next decision.
+        """Every vehicle that can come within reach of the ego (:meth:`_reaches`) during the next decision.
 
         Why this is all of them: in a decision of T seconds the ego's front moves at most v_max·T along
         its lanes, another vehicle's at most its type's maximum speed times T (SUMO caps every speed
