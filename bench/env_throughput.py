@@ -23,8 +23,8 @@ both about equally:
 
 Usage::
 
-    python bench/env_throughput.py                 # full run, about 4 minutes on 2 cores
-    python bench/env_throughput.py --quick         # about 1.5 minutes, noisier
+    python bench/env_throughput.py                 # full run, about 2 minutes on 2 cores
+    python bench/env_throughput.py --quick         # about 25 s, noisier
     python bench/env_throughput.py --baseline-rev HEAD~3
 """
 
