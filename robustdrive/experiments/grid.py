@@ -33,6 +33,7 @@ from typing import Any
 
 import yaml
 
+from robustdrive.attack_settings import AttackSettings
 from robustdrive.config import check_keys
 from robustdrive.evaluation.detection import DetectSpec
 from robustdrive.io import stable_hash
@@ -175,7 +176,7 @@ def expand(exp: Experiment, seeds: int | None = None) -> list[Cell]:
             settings.setdefault("eval_seed", 0)
             settings["seed"] += replicate
             settings["eval_seed"] = replicate_block(
-                replicate, settings["eval_seed"], settings.get("episodes", 100)
+                replicate, settings["eval_seed"], settings.get("episodes", AttackSettings.episodes)
             )
             cell = Cell(labels=labels, replicate=replicate, settings=settings)
             cells.setdefault(cell.key, cell)
