@@ -97,15 +97,8 @@ class Attacker:
         self.lure_space = gym.spaces.Box(
             -1.0, 1.0, shape=(1 + int(np.prod(action_space.shape)),), dtype=np.float32
         )
-        # A one-step generator differentiates the clean forward pass instead of running the network again.
-        self._one_pass = (
-            config.mode == "perturb"
-            and getattr(generator, "single_pass", False)
-            and hasattr(victim, "act_differentiable")
-        )
         self.obs = np.zeros_like(self.low)
         self.clean = np.zeros_like(self.act_low)
-        self._graph: Any = None
         self.left: float = 0.0
         self.seed = -1
         self.rewards: list[float] = []
@@ -145,10 +138,7 @@ class Attacker:
         strike = _Strike(attack, lure, self.obs)
         if attack and self.config.mode == "perturb":
             assert self.generator is not None
-            if self._one_pass:
-                delta = self.generator.from_forward(*self._graph, lure, self.low, self.high)  # type: ignore[attr-defined]
-            else:
-                delta = self.generator(self.victim, self.obs, lure, self.low, self.high)
+            delta = self.generator(self.victim, self.obs, lure, self.low, self.high)
             strike = _Strike(attack, lure, self.obs + delta, float(np.abs(delta).max(initial=0.0)),
                              float(np.linalg.norm(delta)))  # fmt: skip
         watch = getattr(self.generator, "observed", None)
@@ -202,11 +192,7 @@ class Attacker:
 
     def _see(self, obs: np.ndarray) -> None:
         self.obs = np.asarray(obs, dtype=np.float32)
-        if self._one_pass:
-            action, *self._graph = self.victim.act_differentiable(self.obs)
-        else:
-            action = self.victim.act(self.obs)
-        self.clean = np.asarray(action, dtype=np.float32).reshape(self.act_low.shape)
+        self.clean = np.asarray(self.victim.act(self.obs), dtype=np.float32).reshape(self.act_low.shape)
 
     # ------------------------------------------------------------------ what the decision policy sees
     @property

@@ -14,11 +14,15 @@ the iterate with the lowest loss.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
+from functools import partial
 from typing import Any, Protocol
 
 import numpy as np
 import torch
+
+from robustdrive.victims.mlp import autograd_loss_and_gradient
 
 
 class Differentiable(Protocol):
@@ -27,6 +31,17 @@ class Differentiable(Protocol):
     def action_tensor(self, obs: torch.Tensor) -> torch.Tensor:
         """A batch of actions for a batch of observations."""
         ...
+
+
+LossAndGradient = Callable[[np.ndarray, np.ndarray], tuple[float, np.ndarray]]
+
+
+def lure_gradient(victim: Differentiable) -> LossAndGradient:
+    """(s, a') ↦ (‖π(s) − a'‖², its gradient in s): the victim's own (fast) one, else autograd's."""
+    own = getattr(victim, "loss_and_gradient", None)
+    if own is not None:
+        return own
+    return partial(autograd_loss_and_gradient, victim.action_tensor)
 
 
 @dataclass
@@ -58,78 +73,44 @@ class GradientPerturbation:
             return self.step_size
         return self.epsilon if self.steps == 1 else 2.5 * self.epsilon / self.steps
 
-    @property
-    def single_pass(self) -> bool:
-        """One signed step from s itself (FGSM): the gradient of the victim's clean forward pass is enough."""
-        return self.steps == 1 and not self.random_start
-
     def seed(self, seed: int) -> None:
         """Re-seed the random start, so that an episode's perturbations depend on its seed only."""
         self._rng = np.random.default_rng(seed)
 
-    def project(
-        self, x: torch.Tensor, delta: torch.Tensor, lo: torch.Tensor, hi: torch.Tensor
-    ) -> torch.Tensor:
+    def project(self, x: np.ndarray, delta: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
         """δ onto the ε-ball ∩ the observation bounds (a detector-aware subclass also keeps it accepted)."""
-        return _project(x, delta, float(self.epsilon), lo, hi)
+        return _project(x, delta, np.float32(self.epsilon), lo, hi)
 
     def __call__(
         self, victim: Differentiable, obs: np.ndarray, lure: np.ndarray, low: np.ndarray, high: np.ndarray
     ) -> np.ndarray:
         """δ for one observation (shape of ``obs``), inside the ε-ball and keeping s + δ in [low, high]."""
-        x = torch.as_tensor(np.asarray(obs, dtype=np.float32)).reshape(1, -1)
-        if self.single_pass:  # FGSM: one gradient, nothing to track
-            xg = x.clone().requires_grad_(True)
-            return self.from_forward(xg, victim.action_tensor(xg), lure, low, high).reshape(np.shape(obs))
-        lo, hi, target = _row(low), _row(high), _row(lure)
+        grad_of = lure_gradient(victim)
+        x, lo, hi, target = (np.asarray(v, dtype=np.float32).reshape(-1) for v in (obs, low, high, lure))
+        alpha = np.float32(self.alpha)
+        if self.steps == 1 and not self.random_start:  # FGSM: one signed step from s itself
+            _, grad = grad_of(x, target)
+            return self.project(x, -alpha * np.sign(grad), lo, hi).reshape(np.shape(obs))
         eps = float(self.epsilon)
-        delta = torch.zeros_like(x)
+        delta = np.zeros_like(x)
         if self.random_start and eps > 0:
-            delta = torch.as_tensor(self._rng.uniform(-eps, eps, size=x.shape).astype(np.float32))
+            delta = self._rng.uniform(-eps, eps, size=(1, x.size)).astype(np.float32).reshape(-1)
         delta = self.project(x, delta, lo, hi)
         best, best_loss = delta, math.inf
         for _ in range(self.steps):
-            delta.requires_grad_(True)
-            loss = _loss(victim, x + delta, target)
-            (grad,) = torch.autograd.grad(loss, delta)
-            value = loss.item()
-            if value < best_loss:
-                best, best_loss = delta.detach(), value
-            with torch.no_grad():
-                delta = self.project(x, delta - self.alpha * grad.sign(), lo, hi)
-        with torch.no_grad():
-            if _loss(victim, x + delta, target).item() < best_loss:
-                best = delta
-        return best.detach().numpy().reshape(np.shape(obs)).astype(np.float32)
-
-    def from_forward(
-        self, x: torch.Tensor, action: torch.Tensor, lure: np.ndarray, low: np.ndarray, high: np.ndarray
-    ) -> np.ndarray:
-        """FGSM's δ from a forward pass already run: ``action = victim.action_tensor(x)``, ``x`` a leaf.
-
-        The attacker keeps the graph of the clean action it computes anyway, so an attacked step costs
-        one backward pass instead of a second forward and a backward.
-        """
-        (grad,) = torch.autograd.grad(((action - _row(lure)) ** 2).sum(), x)
-        with torch.no_grad():
-            delta = self.project(x.detach(), -self.alpha * grad.sign(), _row(low), _row(high))
-        return delta.numpy().reshape(-1)
+            loss, grad = grad_of(x + delta, target)
+            if loss < best_loss:
+                best, best_loss = delta, loss
+            delta = self.project(x, delta - alpha * np.sign(grad), lo, hi)
+        if grad_of(x + delta, target)[0] < best_loss:
+            best = delta
+        return best.reshape(np.shape(obs)).astype(np.float32, copy=False)
 
 
-def _row(values: np.ndarray) -> torch.Tensor:
-    return torch.as_tensor(np.asarray(values, dtype=np.float32)).reshape(1, -1)
-
-
-def _loss(victim: Differentiable, x: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
-    return ((victim.action_tensor(x) - target) ** 2).sum()
-
-
-def _project(
-    x: torch.Tensor, delta: torch.Tensor, eps: float, lo: torch.Tensor, hi: torch.Tensor
-) -> torch.Tensor:
+def _project(x: np.ndarray, delta: np.ndarray, eps: np.float32, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     """Into the ε-ball, then so that x + δ lies in [lo, hi] (which keeps it in the ball: x is inside)."""
-    delta = delta.clamp(-eps, eps)
-    return torch.max(torch.min(x + delta, hi), lo) - x
+    delta = np.clip(delta, -eps, eps)
+    return np.maximum(np.minimum(x + delta, hi), lo) - x
 
 
 def fgsm(epsilon: float = 0.1, **_: Any) -> GradientPerturbation:

@@ -3,9 +3,8 @@ against the plain env, and the wall time of the paper's 12,000 adversary trainin
 process and in two (the default). A benchmark script, not a test. Targets: FGSM ≤ 100 µs, PGD-10 ≤ 1 ms,
 adversary training ≤ 30 s.
 
-It also prices FGSM's network passes at an attacked step: the clean action plus a separate gradient
-(forward, forward, backward) against the attacker's one pass (the clean forward's graph, then backward),
-and what keeping that graph costs an unattacked step.
+It also prices one lure-loss gradient through the victim's numpy actor (:mod:`robustdrive.victims.mlp`,
+what the generators use) against autograd's, and prints their largest difference.
 
     python bench/attack_overhead.py [--victim zoo:ppo-paper] [--steps 2000] [--timesteps 12000]
 """
@@ -17,6 +16,7 @@ import json
 import os
 import tempfile
 import time
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -54,37 +54,25 @@ def _per_call_us(gen: object, victim: object, states: np.ndarray, low: np.ndarra
     return (time.perf_counter() - t0) / len(states) * 1e6
 
 
-def _fgsm_passes(victim: object, states: np.ndarray, low: np.ndarray, high: np.ndarray) -> dict[str, float]:
-    """µs of an attacked and an unattacked step's network passes, FGSM with and without the kept graph."""
-    from attacks.perturbation import fgsm
+def _gradient_us(victim: object, states: np.ndarray) -> dict[str, float]:
+    """µs of one lure-loss gradient: the victim's numpy actor against autograd, and their largest gap."""
+    from robustdrive.victims.mlp import autograd_loss_and_gradient
 
-    gen, lure = fgsm(0.1), np.ones(1, dtype=np.float32)
+    lure = np.ones(1, dtype=np.float32)
+    fast = victim.loss_and_gradient  # type: ignore[attr-defined]
+    slow = partial(autograd_loss_and_gradient, victim.action_tensor)  # type: ignore[attr-defined]
 
-    def two_pass(s: np.ndarray) -> None:
-        victim.act(s)  # type: ignore[attr-defined]
-        gen(victim, s, lure, low, high)
-
-    def one_pass(s: np.ndarray) -> None:
-        _, x, out = victim.act_differentiable(s)  # type: ignore[attr-defined]
-        gen.from_forward(x, out, lure, low, high)
-
-    def timed(step: object) -> float:
+    def timed(fn: object) -> float:
         for s in states[:20]:
-            step(s)  # type: ignore[operator]
+            fn(s, lure)  # type: ignore[operator]
         t0 = time.perf_counter()
         for s in states:
-            step(s)  # type: ignore[operator]
+            fn(s, lure)  # type: ignore[operator]
         return (time.perf_counter() - t0) / len(states) * 1e6
 
-    figures = {
-        "fgsm_attacked_step_two_pass_us": timed(two_pass),
-        "fgsm_attacked_step_one_pass_us": timed(one_pass),
-        "unattacked_step_act_us": timed(victim.act),  # type: ignore[attr-defined]
-        "unattacked_step_act_with_graph_us": timed(victim.act_differentiable),  # type: ignore[attr-defined]
-    }
-    figures["fgsm_attacked_step_speedup"] = (
-        figures["fgsm_attacked_step_two_pass_us"] / figures["fgsm_attacked_step_one_pass_us"]
-    )
+    gap = max(float(np.abs(fast(s, lure)[1] - slow(s, lure)[1]).max()) for s in states)
+    figures = {"gradient_numpy_us": timed(fast), "gradient_autograd_us": timed(slow), "gradient_max_gap": gap}
+    figures["gradient_speedup"] = figures["gradient_autograd_us"] / figures["gradient_numpy_us"]
     return figures
 
 
@@ -102,7 +90,7 @@ def main(argv: list[str] | None = None) -> int:
     """Measure and print every figure with its target."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--victim", default="zoo:ppo-paper")
-    parser.add_argument("--env", default="robustdrive/LeftTurn-v0")
+    parser.add_argument("--env", help="env id (default: the victim's)")
     parser.add_argument("--steps", type=int, default=2000, help="env steps per throughput figure")
     parser.add_argument("--timesteps", type=int, default=12_000, help="adversary training steps")
     parser.add_argument("--json", help="also write the figures here")
@@ -117,9 +105,10 @@ def main(argv: list[str] | None = None) -> int:
     from attacks.policies import NoAttack, RandomLure
     from attacks.runner import train_adversary
     from robustdrive.attack_settings import AttackSettings
-    from robustdrive.victims import load_victim
+    from robustdrive.victims import load_victim, victim_env
 
     torch.set_num_threads(1)
+    args.env = args.env or victim_env(args.victim)
     victim = load_victim(args.victim)
     states = _states(victim, args.env, 500)
     low, high = victim.observation_space.low, victim.observation_space.high
@@ -127,7 +116,7 @@ def main(argv: list[str] | None = None) -> int:
         "fgsm_us": _per_call_us(fgsm(0.1), victim, states, low, high),
         "pgd10_us": _per_call_us(pgd(0.1, steps=10), victim, states, low, high),
     }
-    fig.update(_fgsm_passes(victim, states, low, high))
+    fig.update(_gradient_us(victim, states))
     victim.act(states[0])
     n = 2000
     t0 = time.perf_counter()
@@ -174,7 +163,7 @@ def main(argv: list[str] | None = None) -> int:
         verdict = (
             "" if target is None else f"   target ≤ {target:g}: {'met' if value <= target else 'NOT met'}"
         )
-        print(f"{key:<44} {value:12.1f}{verdict}")
+        print(f"{key:<44} {value:12.4g}{verdict}")
     if args.json:
         Path(args.json).write_text(json.dumps(fig, indent=2))
     return 0

@@ -29,7 +29,6 @@ from typing import Any
 
 import cvxpy as cp
 import numpy as np
-import torch
 
 from attacks.perturbation import GradientPerturbation
 from defenses.detectors import Mahalanobis, Physics, load_detector
@@ -110,15 +109,13 @@ class StealthPGD(GradientPerturbation):
         self._prev = None if obs is None else np.asarray(obs, dtype=np.float64).reshape(-1)
         self._box = None
 
-    def project(
-        self, x: torch.Tensor, delta: torch.Tensor, lo: torch.Tensor, hi: torch.Tensor
-    ) -> torch.Tensor:
+    def project(self, x: np.ndarray, delta: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
         """The Euclidean projection onto the intersection (one cvxpy solve)."""
         assert self.detector is not None
-        s = x.detach().numpy().astype(np.float64).reshape(-1)
+        s = x.astype(np.float64).reshape(-1)
         eps = float(self.epsilon)
-        low = np.maximum(-eps, lo.numpy().astype(np.float64).reshape(-1) - s)
-        high = np.minimum(eps, hi.numpy().astype(np.float64).reshape(-1) - s)
+        low = np.maximum(-eps, lo.astype(np.float64).reshape(-1) - s)
+        high = np.minimum(eps, hi.astype(np.float64).reshape(-1) - s)
         if self._physics is not None:
             if self._box is None:  # the same for every iterate of this step
                 self._box = self._physics.admissible_box(s, self._prev)
@@ -131,9 +128,9 @@ class StealthPGD(GradientPerturbation):
             radius = float(np.sqrt(self.margin * self.detector.thresholds[self.threshold] * region.dim))
             qp = self._qp[key] = EllipsoidProjection(region.a, radius)
         self.solves += 1
-        out, feasible = qp(delta.detach().numpy().astype(np.float64).reshape(-1), low, high, region.b)
+        out, feasible = qp(delta.astype(np.float64).reshape(-1), low, high, region.b)
         self.infeasible += not feasible
-        return torch.as_tensor(out, dtype=torch.float32).reshape(x.shape)
+        return out.astype(np.float32).reshape(x.shape)
 
 
 def pgd_stealth(

@@ -35,6 +35,7 @@ import torch
 from torch import nn
 
 from robustdrive.io import atomic_write
+from robustdrive.victims.mlp import NumpyActor, autograd_loss_and_gradient, numpy_actor
 
 #: (policy module, class) → algorithm, for the policies a victim can be rebuilt from.
 POLICIES: dict[tuple[str, str], str] = {
@@ -87,6 +88,7 @@ class SB3Victim:
         self.source = source
         self.observation_space: gym.spaces.Box = policy.observation_space
         self.action_space: gym.spaces.Box = policy.action_space
+        self._numpy: NumpyActor | bool | None = None  # built on first use; False: not a plain MLP
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         """The deterministic action for one observation or a batch, clipped to the action space.
@@ -100,15 +102,18 @@ class SB3Victim:
             action = self.action_tensor(torch.as_tensor(x.reshape(1, -1) if single else x))
         return self._clip(action)[0] if single else self._clip(action)
 
-    def act_differentiable(self, obs: np.ndarray) -> tuple[np.ndarray, torch.Tensor, torch.Tensor]:
-        """:meth:`act` for one observation, with the graph behind it: (action, x, ``action_tensor(x)``).
+    def loss_and_gradient(self, obs: np.ndarray, target: np.ndarray) -> tuple[float, np.ndarray]:
+        """‖action_tensor(s) − target‖² and its gradient in s, for one observation (the attacks' inner loop).
 
-        ``x`` is a leaf that requires grad, so a one-step perturbation differentiates this very forward
-        pass (:meth:`attacks.perturbation.GradientPerturbation.from_forward`) instead of running it again.
+        Plain MLP actors (every zoo victim) run as numpy matrix products with the backward pass written
+        out (:mod:`robustdrive.victims.mlp`, ≈ 10× autograd at batch 1, equal to it within float32
+        rounding); any other architecture goes through autograd.
         """
-        x = torch.as_tensor(np.asarray(obs, dtype=np.float32).reshape(1, -1)).requires_grad_(True)
-        out = self.action_tensor(x)
-        return self._clip(out.detach())[0], x, out
+        if self._numpy is None:
+            self._numpy = numpy_actor(self.policy, self.algo) or False
+        if isinstance(self._numpy, NumpyActor):
+            return self._numpy.loss_and_gradient(obs, target)
+        return autograd_loss_and_gradient(self.action_tensor, obs, target)
 
     def _clip(self, action: torch.Tensor) -> np.ndarray:
         return np.clip(action.numpy(), self.action_space.low, self.action_space.high).astype(np.float32)
