@@ -58,6 +58,13 @@ class AttackSettings:
     budget_test: int | None = field(
         default=None, metadata=_flag("Γ_test in evaluation (default Γ)", type=int)
     )
+    #: How the adversary trains (:data:`RECIPES`): the fields it names start at the recipe's values, and
+    #: any of them given explicitly overrides it. The dataclass's own defaults are the paper's recipe.
+    recipe: str = field(
+        default="paper",
+        metadata=_flag("adversary training recipe: strong (the CLI's default) or paper (as published)",
+                       default="strong"),
+    )  # fmt: skip
     #: Adversary training steps (the paper: 12,000, SB3 PPO defaults).
     timesteps: int = field(default=12_000, metadata=_flag("adversary training steps", type=int))
     #: Seed of the adversary's training (model and env).
@@ -95,11 +102,12 @@ class AttackSettings:
     switch_bias: float = field(
         default=0.0, metadata=_flag("initial mean of the switch p_t (paper: 0; < 0 saves budget)", type=float)
     )
-    #: SB3 PPO keyword arguments of the adversary (defaults: SB3's, as in the paper).
+    #: SB3 PPO keyword arguments of the adversary (defaults: SB3's, as in the paper; given, they replace
+    #: the recipe's as a whole).
     hyperparams: dict[str, Any] = field(
         default_factory=dict,
-        metadata=_flag("adversary PPO settings (default SB3's, as in the paper)", "--ppo", nargs="+",
-                       metavar="KEY=VALUE", type=key_value),
+        metadata=_flag("adversary PPO settings, replacing the recipe's (paper: SB3's defaults)", "--ppo",
+                       nargs="+", metavar="KEY=VALUE", type=key_value),
     )  # fmt: skip
     #: Execute the lure instead of perturbing the observation (the AMA version of any attack; needs no
     #: gradient, so it also attacks scripted drivers). ``action-modification`` always forces.
@@ -121,6 +129,8 @@ class AttackSettings:
     )
 
     def __post_init__(self) -> None:
+        if self.recipe not in RECIPES:
+            raise ValueError(f"unknown --recipe {self.recipe!r}; choose one of {sorted(RECIPES)}")
         if self.epsilon < 0:
             raise ValueError(f"--epsilon must be >= 0, got {self.epsilon}")
         if self.budget < 1 or (self.budget_test is not None and self.budget_test < 0):
@@ -138,10 +148,14 @@ class AttackSettings:
         """From plain data (YAML, parsed flags), failing loudly on unknown keys."""
         check_keys(cls, data, "attack config")
         data = dict(data)
-        if data.get("hindsight_lengths") is not None:
-            data["hindsight_lengths"] = tuple(data["hindsight_lengths"])
         if isinstance(data.get("hyperparams"), list):  # --ppo's (key, value) pairs
             data["hyperparams"] = dict(data["hyperparams"])
+        # A recipe field left unset (None: its flag not given) takes the recipe's value or the default.
+        given = {k: v for k, v in data.items() if not (k in RECIPE_FIELDS and v is None)}
+        base = RECIPES.get(str(data.get("recipe", "paper")), {})  # an unknown recipe fails in __post_init__
+        data = {**base, **given}
+        if data.get("hindsight_lengths") is not None:
+            data["hindsight_lengths"] = tuple(data["hindsight_lengths"])
         return cls(**data)
 
     def to_dict(self) -> dict[str, Any]:
@@ -155,7 +169,26 @@ class AttackSettings:
             del out["detector"]
         if out["n_envs"] == 1:
             del out["n_envs"]
+        if out["recipe"] == "paper":
+            del out["recipe"]
         return out
+
+
+#: Named adversary training recipes: each sets some training fields, the rest keep the dataclass defaults.
+#: ``paper``: the paper's Algorithm 1 as published (12,000 PPO steps with SB3's defaults, trajectory
+#: clipping, reward 1[collision] until the budget is spent). ``strong``: what it takes against victims
+#: that drive well (docs/attacks.md, "The strong recipe", has the measurements behind each choice).
+RECIPES: dict[str, dict[str, Any]] = {
+    "paper": {},
+    "strong": {
+        "timesteps": 60_000,
+        "counterfactual": True,
+        "switch_bias": -1.0,
+        "hyperparams": {"n_steps": 256},
+    },
+}
+#: The fields a recipe may set: their flags stay ``None`` unless given, so that the recipe fills them.
+RECIPE_FIELDS = ("timesteps", "clip", "playout", "counterfactual", "switch_bias", "hyperparams")
 
 
 def _default(f: dataclasses.Field[Any]) -> Any:
@@ -166,6 +199,6 @@ def _default(f: dataclasses.Field[Any]) -> Any:
 #: dataclass's order; the parsed value lands under the field's name.
 FLAGS: tuple[tuple[str, str, str, dict[str, Any]], ...] = tuple(
     (f.name, f.metadata["flag"] or "--" + f.name.replace("_", "-"), f.metadata["help"],
-     {"dest": f.name, "default": _default(f), **f.metadata["argparse"]})
+     {"dest": f.name, "default": None if f.name in RECIPE_FIELDS else _default(f), **f.metadata["argparse"]})
     for f in dataclasses.fields(AttackSettings)
 )  # fmt: skip

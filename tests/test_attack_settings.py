@@ -6,11 +6,12 @@ import dataclasses
 
 import yaml
 
-from robustdrive.attack_settings import AttackSettings
+from robustdrive.attack_settings import RECIPES, AttackSettings
 
 #: A value other than the default for every field.
 OTHER = {
-    "attack": "timed", "victim": "zoo:sac", "env": "robustdrive/LeftTurn-v1", "scenario": "flow2",
+    "attack": "timed", "victim": "zoo:sac", "recipe": "strong", "env": "robustdrive/LeftTurn-v1",
+    "scenario": "flow2",
     "pg": "pgd", "epsilon": 0.05, "pgd_steps": 3, "budget": 2, "budget_test": 1, "timesteps": 64, "seed": 3,
     "n_envs": 2, "episodes": 9, "eval_seed": 12, "augmented": False, "clip": False, "playout": True,
     "counterfactual": True, "switch_bias": -0.5, "hyperparams": {"n_steps": 32}, "force": True,
@@ -33,3 +34,15 @@ def test_fields_added_later_are_left_out_at_the_value_earlier_runs_had() -> None
     plain = AttackSettings().to_dict()
     assert "detector" not in plain and "n_envs" not in plain
     assert AttackSettings(n_envs=2).to_dict()["n_envs"] == 2
+
+
+def test_a_recipe_fills_the_fields_not_given_and_yields_to_those_given() -> None:
+    strong = AttackSettings.from_dict({"recipe": "strong"})
+    assert (strong.timesteps, strong.counterfactual, strong.switch_bias) == (60_000, True, -1.0)
+    assert strong.hyperparams == RECIPES["strong"]["hyperparams"]
+    assert AttackSettings.from_dict({"recipe": "paper"}) == AttackSettings()
+    mine = AttackSettings.from_dict({"recipe": "strong", "timesteps": 500, "counterfactual": None,
+                                     "hyperparams": {"batch_size": 32}})  # fmt: skip
+    assert (mine.timesteps, mine.counterfactual, mine.hyperparams) == (500, True, {"batch_size": 32})
+    assert AttackSettings.from_dict(mine.to_dict()) == mine
+    assert "recipe" not in AttackSettings().to_dict()  # runs before recipes existed keep their keys

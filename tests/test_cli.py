@@ -108,7 +108,7 @@ def test_attack_and_detect_take_every_attack_flag_with_one_meaning() -> None:
         "--victim zoo:ppo --attack timed --scenario flow1 --pg pgd --epsilon 0.05 --pgd-steps 3 --budget 3 "
         "--budget-test 2 --timesteps 64 --seed 4 --n-envs 3 --episodes 7 --eval-seed 11 --plain-obs "
         "--no-clip --playout --counterfactual --switch-bias -0.5 --ppo n_steps=64 gamma=0.9 --force "
-        "--hindsight-lengths 1 2 --detector-file d.npz"
+        "--hindsight-lengths 1 2 --detector-file d.npz --recipe paper"
     ).split()
     parser = build_parser()
     on_attack = _attack_settings(parser.parse_args(["attack", *argv]))
@@ -120,8 +120,10 @@ def test_attack_and_detect_take_every_attack_flag_with_one_meaning() -> None:
         hyperparams={"n_steps": 64, "gamma": 0.9}, force=True, hindsight_lengths=(1, 2), detector="d.npz",
     )  # fmt: skip
     assert {name for name, *_ in FLAGS} == {f.name for f in dataclasses.fields(AttackSettings)}
-    # No flag given: the dataclass's own defaults, the env read from the checkpoint, and training in two
-    # env processes (one command is one job: it has both cores).
+    # No flag given: the strong recipe over the dataclass's own defaults, the env read from the checkpoint,
+    # and training in two env processes (one command is one job: it has both cores).
     for command in ("attack", "detect"):
         bare = _attack_settings(parser.parse_args([command, "--victim", "zoo:ppo"]))
-        assert bare == AttackSettings(victim="zoo:ppo", env="robustdrive/LeftTurn-v2", n_envs=2)
+        assert bare == AttackSettings.from_dict(
+            {"recipe": "strong", "victim": "zoo:ppo", "env": "robustdrive/LeftTurn-v2", "n_envs": 2}
+        )

@@ -2,10 +2,12 @@
 
 from robustdrive.evaluation.metrics import (
     Estimate,
+    PairedTest,
     attack_efficiency,
     attack_metrics,
     bootstrap_mean,
     episode_metrics,
+    paired_test,
     proportion,
     sample_mean,
 )
@@ -14,6 +16,7 @@ from robustdrive.evaluation.rollout import EpisodeRecord, Policy, StepTrace, epi
 __all__ = [
     "EpisodeRecord",
     "Estimate",
+    "PairedTest",
     "Policy",
     "StepTrace",
     "attack_efficiency",
@@ -21,6 +24,7 @@ __all__ = [
     "bootstrap_mean",
     "episode_metrics",
     "episode_record",
+    "paired_test",
     "proportion",
     "rollout",
     "sample_mean",

@@ -121,3 +121,48 @@ def attack_metrics(
     low, high = np.percentile(boot, [2.5, 97.5])
     out["AE"] = Estimate(value, float(boot.std(ddof=1)), float(low), float(high), n)
     return out
+
+
+@dataclass(frozen=True)
+class PairedTest:
+    """Two attacks on the same seeded episodes: the CR difference (a − b) and whether it is chance.
+
+    ``only_a`` / ``only_b``: episodes where one collides and the other does not (McNemar's discordant
+    pairs); ``p_value``: McNemar's exact two-sided test on them; ``diff``: the CR difference with a
+    seeded paired-bootstrap 95% interval (episodes resampled together for both attacks).
+    """
+
+    diff: Estimate
+    only_a: int
+    only_b: int
+    p_value: float
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain data for JSON."""
+        return {"diff": self.diff.to_dict(), "only_a": self.only_a, "only_b": self.only_b,
+                "p_value": self.p_value}  # fmt: skip
+
+    def __str__(self) -> str:
+        return (f"ΔCR {self.diff.value:+.3f} [{self.diff.low:+.3f}, {self.diff.high:+.3f}], "
+                f"{self.only_a} vs {self.only_b} discordant, McNemar p = {self.p_value:.3g}")  # fmt: skip
+
+
+def paired_test(
+    a: Sequence[EpisodeRecord], b: Sequence[EpisodeRecord], resamples: int = 2000, seed: int = 0
+) -> PairedTest:
+    """Compare collisions of ``a`` and ``b`` episode by episode (they must be the same seeds)."""
+    seeds_a, seeds_b = [r.seed for r in a], [r.seed for r in b]
+    if seeds_a != seeds_b:
+        raise ValueError("a paired test needs both attacks' records on the same episode seeds, in order")
+    ca = np.asarray([r.collision for r in a], dtype=np.float64)
+    cb = np.asarray([r.collision for r in b], dtype=np.float64)
+    n = ca.size
+    only_a, only_b = int(np.sum((ca == 1) & (cb == 0))), int(np.sum((ca == 0) & (cb == 1)))
+    p = 1.0 if only_a + only_b == 0 else float(stats.binomtest(only_a, only_a + only_b, 0.5).pvalue)
+    if n == 0:
+        return PairedTest(Estimate(math.nan, math.nan, math.nan, math.nan, 0), 0, 0, 1.0)
+    d = ca - cb
+    idx = np.random.default_rng(seed).integers(0, n, size=(resamples, n))
+    low, high = np.percentile(d[idx].mean(axis=1), [2.5, 97.5])
+    std = float(d.std(ddof=1)) if n > 1 else 0.0
+    return PairedTest(Estimate(float(d.mean()), std, float(low), float(high), n), only_a, only_b, p)
