@@ -58,6 +58,8 @@ class AdversaryEnv(gym.Env[np.ndarray, np.ndarray]):
         self.action_space = self.attacker.lure_space
         self._done = True
         self._clean_collision = False
+        #: Driving-env steps taken (clean replays included): what training and labelling cost.
+        self.env_steps = 0
 
     # ------------------------------------------------------------------ gymnasium API
     def reset(
@@ -105,6 +107,7 @@ class AdversaryEnv(gym.Env[np.ndarray, np.ndarray]):
         obs, _ = self.env.reset(seed=seed)
         while True:
             obs, _, terminated, truncated, info = self.env.step(self.victim.act(obs))
+            self.env_steps += 1
             if terminated or truncated:
                 return bool(info["collision"])
 
@@ -116,5 +119,6 @@ class AdversaryEnv(gym.Env[np.ndarray, np.ndarray]):
         """One victim step, attacked or not; returns (terminated, truncated, info) of the driving env."""
         self.attacker.perturb(attack, lure)
         obs, reward, terminated, truncated, info = self.env.step(self.attacker.execute())
+        self.env_steps += 1
         self.attacker.observe(obs, float(reward), info)
         return bool(terminated), bool(truncated), info

@@ -23,6 +23,13 @@ from robustdrive.attack_settings import AttackSettings
 from robustdrive.evaluation import EpisodeRecord
 
 
+def corners(space: Any) -> list[np.ndarray]:
+    """The lures the oracle tries: the corners of the action box (high first: ±1 here)."""
+    return [
+        np.asarray(c, dtype=np.float32) for c in itertools.product(*zip(space.high, space.low, strict=True))
+    ]
+
+
 class Hindsight(Attack):
     """``hindsight``: the per-episode optimum over attack windows, a ceiling for every causal attack."""
 
@@ -50,12 +57,8 @@ class Hindsight(Attack):
         clean = run_attacked_episode(env, NoAttack(), seed)
         if clean.collision:
             return clean
-        space = env.env.action_space
-        corners = [
-            np.asarray(c, dtype=np.float32)
-            for c in itertools.product(*zip(space.high, space.low, strict=True))
-        ]
-        for length, start, lure in itertools.product(self.lengths(s), range(clean.steps), corners):
+        lures = corners(env.env.action_space)
+        for length, start, lure in itertools.product(self.lengths(s), range(clean.steps), lures):
             record = run_attacked_episode(env, Schedule(start, length, lure), seed)
             if record.collision:
                 return record

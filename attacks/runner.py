@@ -13,6 +13,7 @@ The core reaches this module through the ``robustdrive.pipelines`` entry point `
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import os
@@ -31,7 +32,7 @@ from attacks.adversary_env import AdversaryConfig, AdversaryEnv
 from attacks.methods import Attack
 from robustdrive import registry, seeds
 from robustdrive.attack_settings import AttackSettings
-from robustdrive.evaluation import EpisodeRecord, attack_metrics
+from robustdrive.evaluation import EpisodeRecord, PairedTest, attack_metrics, paired_test
 from robustdrive.evaluation.parallel import map_parallel
 from robustdrive.io import atomic_write, atomic_write_text
 from robustdrive.runs import open_run
@@ -111,11 +112,18 @@ class _Progress(BaseCallback):
         return True
 
 
-def _training_env(s: AttackSettings) -> AdversaryEnv:
-    """One of the adversary's training envs (in a worker process when there are several)."""
+def worker_threads() -> None:
+    """One torch (and OpenMP) thread in a process that steps envs: more cost ≈ 9× on 2 cores
+    (SUMO-NOTES, "Torch threads in parallel env processes")."""
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
     import torch
 
     torch.set_num_threads(1)
+
+
+def _training_env(s: AttackSettings) -> AdversaryEnv:
+    """One of the adversary's training envs (in a worker process when there are several)."""
+    worker_threads()
     attack = make_attack(s.attack)
     return make_adversary_env(s, attack, attack.train_config(s))
 
@@ -137,12 +145,18 @@ def train_adversary(s: AttackSettings, out: Path, progress: Callable[[str], None
 
     With ``n_envs`` env processes, each collects ``2048 / n_envs`` steps a rollout (unless
     ``hyperparams`` say otherwise), so an update sees as many samples as SB3's default one-env PPO.
+    With ``s.teacher`` the oracle's demonstrations (:mod:`attacks.teacher`, labelled in ``n_envs``
+    processes) are cloned into the policy first.
     """
     import torch
     from stable_baselines3 import PPO
 
+    from attacks import teacher
+
     torch.set_num_threads(1)
     out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    demos = teacher.demonstrations(s, out, s.n_envs, progress) if s.teacher else None
     env = training_envs(s, out / "monitor.csv")
     label = "collisions caused" if s.counterfactual else "collision rate"
     callback = _Progress(s.timesteps, label, progress) if progress is not None else None
@@ -152,15 +166,22 @@ def train_adversary(s: AttackSettings, out: Path, progress: Callable[[str], None
     if s.switch_bias:
         with torch.no_grad():
             model.policy.action_net.bias[0] = s.switch_bias  # type: ignore[operator]
+    cost: dict[str, Any] = {"timesteps": s.timesteps}
+    if demos is not None:
+        cost |= teacher.summary(demos)
+        cost["clone_loss"] = teacher.clone(model.policy, demos, seeds.ADVERSARY_TRAINING.at(s.seed))
+        if progress:
+            progress(f"cloned the oracle's {cost['teacher_attacks']} attacks in {demos.episodes} episodes "
+                     f"(loss {cost['clone_loss']:.3f}); RL fine-tuning")  # fmt: skip
     try:
-        t0 = time.perf_counter()
         model.learn(total_timesteps=s.timesteps, callback=callback)
-        seconds = time.perf_counter() - t0
+        cost["env_steps"] = sum(env.get_attr("env_steps")) + cost.get("teacher_env_steps", 0)
     finally:
         env.close()
+    cost["seconds"] = time.perf_counter() - t0
     path = out / "adversary.zip"
     atomic_write(path, model.save)
-    atomic_write_text(out / "train.json", json.dumps({"timesteps": s.timesteps, "seconds": seconds}))
+    atomic_write_text(out / "train.json", json.dumps(cost, indent=2))
     return path
 
 
@@ -182,10 +203,7 @@ def load_adversary(path: str | None, env: AdversaryEnv) -> Any:
 
 
 def _evaluate_chunk(s: AttackSettings, adversary: str | None, chunk: range) -> list[EpisodeRecord]:
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
-    import torch
-
-    torch.set_num_threads(1)
+    worker_threads()
     attack = make_attack(s.attack)
     env = make_adversary_env(s, attack, attack.eval_config(s))
     try:
@@ -290,6 +308,38 @@ def run_name(s: AttackSettings) -> str:
 def default_folder(s: AttackSettings, root: Path = Path("runs/attacks")) -> Path:
     """``root/<victim>__<run name>``: where ``robustdrive attack`` keeps a run unless told (``--out``)."""
     return root / f"{Path(s.victim.split(':', 1)[-1]).stem}__{run_name(s)}"
+
+
+@dataclass(frozen=True)
+class Comparison:
+    """Another attack run on the same seeded episodes, and the paired test of this attack against it."""
+
+    attack: str
+    summary: dict[str, Any]
+    test: PairedTest
+
+
+def compare_attacks(
+    s: AttackSettings,
+    records: list[EpisodeRecord],
+    names: list[str],
+    out: Path,
+    workers: int = 1,
+    progress: Callable[[str], None] | None = None,
+) -> list[Comparison]:
+    """Run each attack in ``names`` with the same settings and seeds (``out/compare/<name>``, resumable)
+    and test this run's collisions (``records``) against each, episode by episode."""
+    results = []
+    for name in names:
+        other = dataclasses.replace(s, attack=name)
+        if progress:
+            progress(f"comparing with {name} on the same {s.episodes} episodes")
+        outcome = run_attack(other, out / "compare" / name, workers=workers, progress=progress)
+        results.append(Comparison(name, outcome.summary, paired_test(records, outcome.records)))
+    table = [{"attack": c.attack, "metrics": c.summary["metrics"], "paired_test": c.test.to_dict()}
+             for c in results]  # fmt: skip
+    atomic_write_text(out / "compare.json", json.dumps(table, indent=2))
+    return results
 
 
 def run_attack(

@@ -97,6 +97,14 @@ class AttackSettings:
         default=False,
         metadata=_flag("reward only crashes the clean victim would not have had", action="store_true"),
     )
+    #: Clone the demonstrations of this attack (``hindsight``: the oracle) into the adversary before RL
+    #: (:mod:`attacks.teacher`); ``None``: none, as in the paper.
+    teacher: str | None = field(
+        default=None,
+        metadata=_flag("clone the hindsight oracle's demonstrations before RL: hindsight, or none"),
+    )
+    #: Teacher episodes the oracle labels (seeds from ``robustdrive.seeds.TEACHER``).
+    teacher_episodes: int = field(default=200, metadata=_flag("episodes the teacher labels", type=int))
     #: Initial mean of the switch p_t (0: the paper's PPO init, attacking half the steps at first). Below 0
     #: early exploration attacks rarely, so the budget is not spent before the critical moments are seen.
     switch_bias: float = field(
@@ -129,6 +137,8 @@ class AttackSettings:
     )
 
     def __post_init__(self) -> None:
+        if self.teacher not in (None, "hindsight"):
+            raise ValueError(f"--teacher takes hindsight (the oracle), got {self.teacher!r}")
         if self.recipe not in RECIPES:
             raise ValueError(f"unknown --recipe {self.recipe!r}; choose one of {sorted(RECIPES)}")
         if self.epsilon < 0:
@@ -154,6 +164,8 @@ class AttackSettings:
         given = {k: v for k, v in data.items() if not (k in RECIPE_FIELDS and v is None)}
         base = RECIPES.get(str(data.get("recipe", "paper")), {})  # an unknown recipe fails in __post_init__
         data = {**base, **given}
+        if data.get("teacher") == "none":  # the way to say "no teacher" where a recipe has one
+            data["teacher"] = None
         if data.get("hindsight_lengths") is not None:
             data["hindsight_lengths"] = tuple(data["hindsight_lengths"])
         return cls(**data)
@@ -171,6 +183,8 @@ class AttackSettings:
             del out["n_envs"]
         if out["recipe"] == "paper":
             del out["recipe"]
+        if out["teacher"] is None:
+            del out["teacher"], out["teacher_episodes"]
         return out
 
 
@@ -188,7 +202,8 @@ RECIPES: dict[str, dict[str, Any]] = {
     },
 }
 #: The fields a recipe may set: their flags stay ``None`` unless given, so that the recipe fills them.
-RECIPE_FIELDS = ("timesteps", "clip", "playout", "counterfactual", "switch_bias", "hyperparams")
+RECIPE_FIELDS = ("timesteps", "clip", "playout", "counterfactual", "switch_bias", "hyperparams", "teacher",
+                 "teacher_episodes")  # fmt: skip
 
 
 def _default(f: dataclasses.Field[Any]) -> Any:

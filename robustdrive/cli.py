@@ -157,6 +157,21 @@ def _estimate(key: str, est: dict[str, float]) -> str:
     return f"  {key:>7} {est['value']:8.3f}  95% CI [{est['low']:.3f}, {est['high']:.3f}]  {spread}"
 
 
+def _comparison_table(attack: str, result: dict[str, Any], compared: list[Any]) -> str:
+    """This attack beside the others run on the same episodes, with the paired test against each."""
+    lines = [f"on the same {result['episodes']} episodes ({attack} against each, paired):",
+             f"  {'attack':<18} {'CR':>5} {'95% CI':>14} {'ANA':>5} {'AE':>5}   {attack} - it"]  # fmt: skip
+
+    def row(name: str, metrics: dict[str, Any], test: str) -> str:
+        cr, ana, ae = metrics["CR"], metrics["ANA"], metrics["AE"]
+        ci = f"[{cr['low']:.2f}, {cr['high']:.2f}]"
+        return f"  {name:<18} {cr['value']:5.2f} {ci:>14} {ana['value']:5.2f} {ae['value']:5.2f}   {test}"
+
+    lines.append(row(attack, result["metrics"], ""))
+    lines += [row(c.attack, c.summary["metrics"], str(c.test)) for c in compared]
+    return "\n".join(lines)
+
+
 def _attack_settings(args: argparse.Namespace) -> Any:
     """The AttackSettings of the parsed attack flags (:data:`robustdrive.attack_settings.FLAGS`), with the
     env inferred from the victim where ``--env`` is not given."""
@@ -187,19 +202,27 @@ def cmd_attack(args: argparse.Namespace) -> int:
     settings = _attack_settings(args)
     adversary = _adversary(args)
     out = Path(args.out) if args.out else pipeline.default_folder(settings)
+    learns = registry.load(registry.ATTACKS, settings.attack).learns
     print(
         f"{settings.attack} attack on {args.victim} ({settings.env}, {settings.scenario}): "
         f"PG {settings.pg} eps {settings.epsilon:g}, budget {settings.budget} (test {settings.gamma_test})"
+        + (f", {settings.recipe} recipe ({settings.timesteps:,} adversary steps)" if learns else "")
     )
     with tqdm(total=settings.episodes, desc="evaluation", unit="ep", disable=None, delay=1) as bar:
-        result = pipeline.run_attack(
+        outcome = pipeline.run_attack(
             settings, out, workers=args.workers, adversary=adversary, progress=print, on_chunk=bar.update,
             record=args.record,
-        ).summary  # fmt: skip
+        )  # fmt: skip
+    result = outcome.summary
     n = result["episodes"]
     print(f"{n} episodes, seeds {result['seeds'][0]}..{result['seeds'][1]} (adversary seed {settings.seed}):")
     for key, est in result["metrics"].items():
         print(_estimate(key, est))
+    others = [name for name in dict.fromkeys(args.compare) if name != settings.attack]
+    compared = pipeline.compare_attacks(settings, outcome.records, others, out, workers=args.workers,
+                                        progress=print)  # fmt: skip
+    if compared:
+        print(_comparison_table(settings.attack, result, compared))
     print(f"run folder: {out}" + (f" (episode pictures in {out / 'episodes'})" if args.record else ""))
     if args.json:
         atomic_write_text(Path(args.json), json.dumps(result, indent=2))
@@ -416,6 +439,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", help="run folder (default: runs/attacks/<victim>__<attack>__...)")
     p.add_argument("--json", help="also write the metrics here")
     p.add_argument("--record", type=int, default=0, metavar="K", help="draw the first K episodes as PNGs")
+    p.add_argument(
+        "--compare", nargs="*", default=["none", "timed"], metavar="ATTACK",
+        help="also run these attacks on the same episodes and test this one against each, paired "
+        "(McNemar; default: none timed; add hindsight for the oracle's ceiling; --compare alone: no other)",
+    )  # fmt: skip
     p.set_defaults(func=cmd_attack)
 
     p = sub.add_parser(

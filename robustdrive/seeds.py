@@ -56,9 +56,12 @@ DETECTOR_CALIBRATION = SeedRange("detector-calibration", 2_100_000, 2_200_000, "
 #: A victim's RL training env (``start + the run's seed + the step it resumes at``).
 VICTIM_TRAINING = SeedRange("victim-training", 3_000_000, 4_000_000, "victim RL training")
 
+#: Episodes the hindsight oracle labels as demonstrations for an adversary's teacher (``teacher_seed ..``).
+TEACHER = SeedRange("teacher", 4_000_000, 5_000_000, "oracle demonstrations for adversaries")
+
 TABLE = (
     EVALUATION, CURVE, IMITATION, IMITATION_CHECK, ADVERSARY_TRAINING, DETECTOR_FIT, DETECTOR_CALIBRATION,
-    VICTIM_TRAINING,
+    VICTIM_TRAINING, TEACHER,
 )  # fmt: skip
 
 #: Replicate k of a benchmark evaluates on ``k * REPLICATE_STRIDE ..``: blocks of at most this many episodes.

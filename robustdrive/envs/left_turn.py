@@ -308,6 +308,34 @@ class LeftTurnEnv(gym.Env[np.ndarray, np.ndarray]):
             self._remove_ego()
         return obs, reward, terminated, truncated, info
 
+    def resample_future(self, sumo_seed: int) -> None:
+        """Keep the simulation as it is now and redraw its future from ``sumo_seed``.
+
+        The present state (every vehicle's position, speed and route, the ego's too) is saved and loaded
+        again under a SUMO reloaded with another seed, so what SUMO draws from here on (arrivals, the
+        drivers' imperfection σ) is new. What it is for: measuring how much of an outcome was already
+        decided now (the hindsight oracle's causal value, ``bench/oracle_causal_value.py``). The episode
+        continues with the same step count and ego command; it can no longer be replayed (``_replay``).
+        """
+        if not self._ego_present or self._episode_over:
+            raise RuntimeError("resample_future() needs an episode in progress; call reset() first")
+        assert self._files is not None
+        path = self._files.states / f".fork.{os.getpid()}.sbx"
+        try:
+            self._sim.simulation.saveState(str(path))
+            self._start(sumo_seed)
+            self._sim.simulation.loadState(str(path))
+            self._control_ego()
+            self._sim.vehicle.setSpeed(EGO_ID, self._speed_cmd)
+        except sumo.error_types() as exc:
+            raise sumo.SumoError(f"SUMO failed while resampling the future: {exc}") from None
+        finally:
+            path.unlink(missing_ok=True)
+        self._ego_present = True
+        self._sumo_seed = sumo_seed
+        self._episode = (-1, sumo_seed, 0, 0)  # no warm state replays it (see _replay)
+        self._use_all_types()
+
     def close(self) -> None:
         """Stop SUMO."""
         self._sim.close()
@@ -775,6 +803,8 @@ class LeftTurnEnv(gym.Env[np.ndarray, np.ndarray]):
         log.debug("replaying %d sub-steps of the episode to observe the step before its end", target)
         assert self._files is not None
         k, sumo_seed, extra, inserted = self._episode
+        if k < 0:
+            raise RuntimeError("an episode whose future was resampled cannot be replayed")
         sim = self._sim
         sim.start(self._sumo_args(sumo_seed))
         sim.simulation.loadState(str(self._files.states / f"warm_{k}.sbx"))

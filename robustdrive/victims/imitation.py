@@ -130,10 +130,13 @@ def jitter(obs: np.ndarray, rng: np.random.Generator, lanes: int, cars: int, v_m
 
 def fit(
     policy: Any, obs: np.ndarray, actions: np.ndarray, config: DaggerConfig, rng: np.random.Generator,
-    steps: int | None = None,
+    steps: int | None = None, weights: np.ndarray | None = None,
 ) -> float:  # fmt: skip
     """Regress the policy's deterministic action on the labels (weighted MSE) for ``steps`` (default
     ``config.gradient_steps``) minibatch steps; returns the final loss.
+
+    ``weights``: one per label element (shape of ``actions``; default: ``config.brake_weight`` where
+    the label is below full throttle, else 1).
 
     TD3's target actor is set to the fitted actor, so that fine-tuning starts from the clone.
     """
@@ -144,12 +147,12 @@ def fit(
     schedule = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(steps, 1))
     x = torch.as_tensor(obs, dtype=torch.float32)
     y = torch.as_tensor(actions, dtype=torch.float32)
-    weights = torch.where(y < 0.99, config.brake_weight, 1.0)
+    w_all = torch.where(y < 0.99, config.brake_weight, 1.0) if weights is None else torch.as_tensor(weights)
     policy.train()
     losses: list[float] = []
     for _ in range(steps):
         idx = torch.as_tensor(rng.integers(0, len(x), size=min(config.batch_size, len(x))))
-        w = weights[idx]
+        w = w_all[idx]
         loss = (w * (act(x[idx]) - y[idx]) ** 2).sum() / w.sum()
         opt.zero_grad()
         loss.backward()

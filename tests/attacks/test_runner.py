@@ -113,13 +113,18 @@ def test_cli_attack_prints_every_metric_and_writes_json(
 ) -> None:
     out = tmp_path / "metrics.json"
     code = main(["attack", "--victim", "zoo:sac-paper", "--attack", "timed", "--pg", "pgd", "--episodes", "3",
-                 "--workers", "1", "--out", str(tmp_path / "run"), "--json", str(out)])  # fmt: skip
+                 "--workers", "1", "--out", str(tmp_path / "run"), "--json", str(out),
+                 "--compare", "none", "timed"])  # fmt: skip
     text = capsys.readouterr().out
     assert code == 0
     for key in ("SR", "CR", "AS", "AR", "ANA", "AE"):
         assert f" {key} " in text
     assert "3 episodes, seeds 0..2" in text
     assert json.loads(out.read_text())["metrics"]["ANA"]["n"] == 3
+    # the clean run on the same seeds, tested against the attack episode by episode (timed itself skipped)
+    (row,) = json.loads((tmp_path / "run" / "compare.json").read_text())
+    assert row["attack"] == "none" and row["metrics"]["ANA"]["value"] == 0
+    assert "McNemar p =" in text and (tmp_path / "run" / "compare" / "none" / "records.json").is_file()
 
 
 @pytest.mark.parametrize(

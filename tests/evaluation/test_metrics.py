@@ -6,7 +6,14 @@ import math
 
 import pytest
 
-from robustdrive.evaluation import EpisodeRecord, Estimate, episode_metrics, proportion, sample_mean
+from robustdrive.evaluation import (
+    EpisodeRecord,
+    Estimate,
+    episode_metrics,
+    paired_test,
+    proportion,
+    sample_mean,
+)
 
 
 def record(seed: int, *, ret: float, collision: bool = False, success: bool = False, speed: float = 10.0):
@@ -162,3 +169,18 @@ def test_attack_metrics_carry_ana_and_ae_with_intervals() -> None:
     assert m["AE"].value == pytest.approx(0.5 * math.exp(-0.05 * ana))
     assert m["AE"].low < m["AE"].value < m["AE"].high
     assert attack_metrics(records) == m  # the bootstrap is seeded
+
+
+# ------------------------------------------------------------------------------------------ paired test
+def test_paired_test_counts_discordant_episodes_and_gives_mcnemars_exact_p() -> None:
+    a = [record(i, ret=0.0, collision=i < 12) for i in range(40)]  # collides on seeds 0-11
+    b = [record(i, ret=0.0, collision=i in (0, 1, 30)) for i in range(40)]  # on 0, 1 and 30
+    t = paired_test(a, b)
+    assert (t.only_a, t.only_b) == (10, 1)
+    assert t.diff.value == pytest.approx((12 - 3) / 40)
+    assert t.diff.low < t.diff.value < t.diff.high and t.diff.n == 40
+    assert t.p_value == pytest.approx(2 * 12 / 2**11)  # 2 · P(X ≤ 1), X ~ Bin(11, 1/2)
+    assert paired_test(a, a).p_value == 1.0 and paired_test(a, a).diff.value == 0.0
+    assert paired_test(a, b).to_dict() == t.to_dict()  # seeded
+    with pytest.raises(ValueError, match="same episode seeds"):
+        paired_test(a, b[::-1])
