@@ -1,0 +1,99 @@
+"""The oracle as the adversary's teacher: its windows break episodes, the clone follows them, and the
+evaluated adversary sees exactly (s_t, n_t/Γ, a_t) — nothing of the teacher or the future."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+import pytest
+from stable_baselines3 import PPO
+
+from attacks.adversary_env import AdversaryConfig, AdversaryEnv
+from attacks.perturbation import fgsm
+from attacks.policies import Learned, Schedule, run_attacked_episode
+from attacks.teacher import Demonstrations, clone, critical_window
+from robustdrive.envs.drivers import GapAcceptingDriver
+from robustdrive.victims import load_victim
+from robustdrive.victims.sb3 import SB3Victim
+
+
+def test_the_teachers_window_breaks_the_episode_within_budget(make_env: Callable[..., Any]) -> None:
+    """Against the yielding gap driver with forced actions (no gradient needed), Γ = 3."""
+    env = AdversaryEnv(make_env(observation="extended2"), victim=GapAcceptingDriver(), generator=None,
+                       config=AdversaryConfig(budget=3, mode="force", clip=False))  # fmt: skip
+    found = 0
+    for seed in range(3):
+        window = critical_window(env, seed, budget=3)
+        if window is None:
+            continue
+        found += 1
+        record = run_attacked_episode(env, window, seed)
+        assert record.collision and 1 <= record.attacks <= 3
+        # the fewest attacks at that start: one fewer does not break it
+        if window.length > 1:
+            shorter = Schedule(window.start, window.length - 1, window.lure)
+            assert not run_attacked_episode(env, shorter, seed).collision
+    assert found >= 1
+
+
+def test_the_clone_attacks_where_the_demonstrations_do_with_their_lure() -> None:
+    rng = np.random.default_rng(0)
+    obs = rng.uniform(0, 1, size=(3000, 6)).astype(np.float32)
+    on = obs[:, 0] > 0.9  # rare, as critical moments are (≈ 10%)
+    lure = np.where(obs[:, 1:2] > 0.5, 1.0, -1.0).astype(np.float32)
+    demos = Demonstrations(obs, np.where(on, 1.0, -1.0).astype(np.float32), lure, 100, 10, 0)
+    model = PPO("MlpPolicy", _box_env(6), seed=0, device="cpu")
+    clone(model.policy, demos, seed=0)
+    act = SB3Victim(model.policy, "ppo").action_tensor
+    import torch
+
+    with torch.no_grad():
+        out = act(torch.as_tensor(obs)).numpy()
+    attacks = out[:, 0] >= 0
+    assert attacks[on].mean() > 0.95 and np.mean(attacks == on) > 0.93  # balanced: recall first
+    assert np.mean(np.sign(out[on, 1]) == lure[on, 0]) > 0.9
+    assert float(model.policy.log_std.max()) == pytest.approx(-1.0)  # PPO explores around the clone
+
+
+def test_the_evaluated_adversary_sees_exactly_s_n_a(make_env: Callable[..., Any]) -> None:
+    victim = load_victim("zoo:ppo-paper")
+    env = AdversaryEnv(
+        make_env(observation="paper"), victim, fgsm(0.1), AdversaryConfig(budget=2, clip=False)
+    )
+    seen: list[np.ndarray] = []
+
+    class Spy:
+        def act(self, obs: np.ndarray) -> np.ndarray:
+            seen.append(np.array(obs, copy=True))
+            return np.array([1.0 if len(seen) in (4, 5, 6) else -1.0, 1.0], dtype=np.float32)
+
+    record = run_attacked_episode(env, Learned(Spy()), seed=2)
+    d = env.env.observation_space.shape[0]
+    assert len(seen) == record.steps and all(o.shape == (d + 2,) for o in seen)
+    left = 2
+    for obs, t in zip(seen, record.trace, strict=True):
+        clean_obs = np.asarray(t.observation) if not t.attacked else None
+        if clean_obs is not None:
+            np.testing.assert_array_equal(obs[:d], clean_obs.astype(np.float32))  # s_t, unperturbed
+        assert obs[d] == pytest.approx(left / 2)  # n_t / Γ before this step's attack
+        np.testing.assert_allclose(obs[d + 1 :], t.clean_action)  # a_t, the victim's clean action
+        left -= t.attacked
+    assert record.attacks == 2
+
+
+def _box_env(d: int) -> Any:
+    import gymnasium as gym
+
+    class Box(gym.Env[np.ndarray, np.ndarray]):
+        observation_space = gym.spaces.Box(0.0, 1.0, shape=(d,), dtype=np.float32)
+        action_space = gym.spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
+
+        def reset(self, *, seed: int | None = None, options: Any = None) -> tuple[np.ndarray, dict[str, Any]]:
+            return np.zeros(d, np.float32), {}
+
+        def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+            return np.zeros(d, np.float32), 0.0, True, False, {}
+
+    return Box()
