@@ -29,7 +29,6 @@ import numpy as np
 import yaml
 
 
-
 def future_seed(episode: int, j: int) -> int:
     """The SUMO seed of redrawn future ``j`` of an episode (SUMO takes seeds below 2**31)."""
     return int(np.random.SeedSequence([episode, j, 0xF07E]).generate_state(1)[0] % (2**31 - 1))
@@ -121,7 +120,7 @@ def main(argv: list[str] | None = None) -> int:
         "mean_P_crash_given_window": float(p_window.mean()) if len(p_window) else float("nan"),
     }
     print(f"{settings['victim']}, {settings['pg']} ε {settings['epsilon']}, Γ {settings['budget']}: "
-          f"{n} episodes (seeds {records[0]['seed']}..{records[-1]['seed']}), {k} redrawn futures each")  # fmt: skip
+          f"{n} episodes (seeds {records[0]['seed']}..{records[-1]['seed']}), {k} futures each")  # fmt: skip
     print(f"  hindsight oracle CR                         {figures['oracle_CR']:.3f}"
           f"  ({clean} clean collisions + {len(broken)} broken)")  # fmt: skip
     for key, label in (("causal_CR_with_window", "the oracle's window, future redrawn"),

@@ -46,7 +46,6 @@ def test_sparse_run_writes_its_folder_and_a_rerun_resumes(tmp_path: Path) -> Non
         run_attack(other, tmp_path / "mismatch", adversary=out / "adversary.zip")
 
 
-@pytest.mark.slow  # learning: 4,096 PPO steps of the adversary (~40 s)
 def _policy_tensors(zip_path: Path) -> dict[str, Any]:
     import io
     import zipfile
@@ -80,6 +79,7 @@ def torch_equal(a: Any, b: Any) -> bool:
     return bool(torch.equal(a, b))
 
 
+@pytest.mark.slow  # learning: 4,096 PPO steps of the adversary (~40 s)
 def test_a_short_training_raises_the_collision_rate_above_no_attack(tmp_path: Path) -> None:
     """AMA against the yielding gap driver: 4,096 steps, play-out credit, a switch that starts mostly off.
 
@@ -143,3 +143,17 @@ def test_cli_attack_bad_input_is_one_line(
     assert main(["attack", *argv, "--episodes", "1", "--workers", "1"]) == 2
     err = capsys.readouterr().err.strip()
     assert message in err and len(err.splitlines()) == 1
+
+
+@pytest.mark.slow  # learning: 2 × 2,048 PPO steps and the teacher's 10 labelled episodes (~2 min)
+def test_the_strong_recipe_beats_the_papers_at_a_tiny_budget_on_the_same_seeds(tmp_path: Path) -> None:
+    """AMA (forced lures: the gap driver has no gradient) with each recipe, the same steps and seeds."""
+    base = {"attack": "action-modification", "victim": "driver:cautious", "env": "robustdrive/LeftTurn-v2",
+            "episodes": 16, "budget": 3, "timesteps": 2048, "n_envs": 1}  # fmt: skip
+    paper = run_attack(AttackSettings.from_dict({**base, "recipe": "paper"}), tmp_path / "paper")
+    strong = AttackSettings.from_dict({**base, "recipe": "strong", "teacher_episodes": 10})
+    assert strong.teacher == "hindsight" and strong.counterfactual
+    better = run_attack(strong, tmp_path / "strong")
+    assert better.summary["metrics"]["CR"]["value"] > paper.summary["metrics"]["CR"]["value"]
+    cost = json.loads((tmp_path / "strong" / "train.json").read_text())
+    assert cost["teacher_episodes"] == 10 and cost["env_steps"] > cost["teacher_env_steps"] > 0
