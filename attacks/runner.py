@@ -156,7 +156,7 @@ def train_adversary(s: AttackSettings, out: Path, progress: Callable[[str], None
     torch.set_num_threads(1)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    demos = teacher.demonstrations(s, out, s.n_envs, progress) if s.teacher else None
+    demos = teacher.demonstrations(s, s.n_envs, progress) if s.teacher else None
     env = training_envs(s, out / "monitor.csv")
     label = "collisions caused" if s.counterfactual else "collision rate"
     callback = _Progress(s.timesteps, label, progress) if progress is not None else None

@@ -12,8 +12,11 @@ lure fitted only where the switch is on), then RL fine-tunes it as usual. The ev
 the PPO policy alone: it acts on (s_t, n_t, a_t) and nothing of the teacher is left at test time.
 
 Labelling is the expensive part (the oracle replays each episode once per candidate window), so it
-runs in chunks over worker processes, each chunk saved as it finishes (``<out>/teacher/``): an
-interrupted run resumes, and the trained adversary's ``train.json`` counts the env steps it took.
+runs in chunks over worker processes, each chunk saved as it finishes, in a store keyed by what the
+labels depend on (:func:`store`: the victim's bytes, env, scenario, generator, ε, Γ, observation, the
+episodes): an interrupted run resumes, and the adversaries of other training seeds against the same
+victim clone the same demonstrations (their seeds then differ in the clone's minibatches and in RL).
+The trained adversary's ``train.json`` counts the env steps the labels took.
 """
 
 from __future__ import annotations
@@ -88,8 +91,12 @@ class _Recorder:
 
 
 def oracle_settings(s: AttackSettings) -> AttackSettings:
-    """The oracle that teaches ``s``'s adversary: the same victim, generator and training budget Γ."""
-    return dataclasses.replace(s, attack="hindsight", budget_test=s.budget)
+    """The oracle that teaches ``s``'s adversary: the same victim, generator (or forced lures, for an
+    attack that forces them) and training budget Γ."""
+    from attacks.runner import make_attack
+
+    forces = s.force or make_attack(s.attack).eval_config(s).mode == "force"
+    return dataclasses.replace(s, attack="hindsight", budget_test=s.budget, force=forces)
 
 
 def critical_window(env: Any, seed: int, budget: int) -> Schedule | None:
@@ -141,11 +148,36 @@ def _label(s: AttackSettings, chunk: range) -> Demonstrations:
                           env.env_steps)  # fmt: skip
 
 
-def demonstrations(s: AttackSettings, out: Path, workers: int = 1, progress: Any = None) -> Demonstrations:
-    """The oracle's labels of ``s.teacher_episodes`` teacher episodes, resuming from ``out/teacher/``."""
-    folder = out / "teacher"
+#: Bump when the labels' meaning changes (invalidates every store).
+VERSION = 1
+
+
+def store(s: AttackSettings) -> Path:
+    """Where the demonstrations for ``s`` are kept: ``<cache>/teacher/<hash of what they depend on>``."""
+    from robustdrive.envs.scenario import cache_root
+    from robustdrive.io import stable_hash
+    from robustdrive.victims import victim_digest
+
+    keys = (
+        "env",
+        "scenario",
+        "pg",
+        "epsilon",
+        "pgd_steps",
+        "budget",
+        "augmented",
+        "force",
+        "teacher_episodes",
+    )
+    what = {k: getattr(s, k) for k in keys} | {"victim": victim_digest(s.victim), "version": VERSION}
+    return cache_root() / "teacher" / stable_hash(what)
+
+
+def demonstrations(s: AttackSettings, workers: int = 1, progress: Any = None) -> Demonstrations:
+    """The teacher's labels of ``s.teacher_episodes`` episodes, resuming from (and kept in) :func:`store`."""
+    folder = store(s)
     folder.mkdir(parents=True, exist_ok=True)
-    first = seeds.TEACHER.at(s.seed * s.teacher_episodes, s.teacher_episodes)
+    first = seeds.TEACHER.start
     stop = first + s.teacher_episodes
     chunks = [range(a, min(a + CHUNK, stop)) for a in range(first, stop, CHUNK)]
     parts: dict[int, Demonstrations] = {}

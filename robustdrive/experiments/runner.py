@@ -17,7 +17,6 @@ Attacks are found through the ``robustdrive.attacks`` registry, never imported.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import logging
 import os
@@ -35,6 +34,7 @@ from robustdrive.evaluation.detection import DetectSpec
 from robustdrive.experiments.grid import Cell, Experiment, cache_key, expand
 from robustdrive.io import atomic_write_text
 from robustdrive.runs import open_run
+from robustdrive.victims import victim_digest
 
 log = logging.getLogger(__name__)
 
@@ -70,18 +70,6 @@ class Job:
             detect = self.detect
             return 20.0 * (detect.fit_episodes + detect.calibration_episodes + self.settings.episodes)
         return 20.0 * float(self.settings.episodes)
-
-
-def victim_digest(victim: str) -> str:
-    """A hash of the victim checkpoint's bytes (so a retrained zoo invalidates cached cells)."""
-    from robustdrive import zoo
-
-    if victim.startswith("driver:"):
-        return victim
-    path = zoo.resolve(victim) if victim.startswith(zoo.PREFIX) else Path(victim)
-    if not path.is_file():
-        raise FileNotFoundError(f"victim checkpoint {victim!r} does not exist; pass a .zip or zoo:NAME")
-    return hashlib.sha256(path.read_bytes()).hexdigest()[:16]
 
 
 def resolve(cell: Cell, digests: dict[str, str]) -> Cell:

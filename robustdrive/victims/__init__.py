@@ -6,6 +6,7 @@ A victim is anything with a deterministic ``act(obs) -> action`` and a different
 
 from __future__ import annotations
 
+import hashlib
 from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
 
@@ -47,6 +48,14 @@ def checkpoint_path(spec: str | Path) -> Path:
             f"victim checkpoint {str(spec)!r} does not exist; pass a model .zip or zoo:NAME"
         )
     return path
+
+
+def victim_digest(victim: str) -> str:
+    """A hash of the victim checkpoint's bytes (``driver:NAME`` itself): what cached results built
+    against a victim are keyed by, so a retrained zoo invalidates them."""
+    if victim.startswith(DRIVER_PREFIX):
+        return victim
+    return hashlib.sha256(checkpoint_path(victim).read_bytes()).hexdigest()[:16]
 
 
 def load_victim(spec: str | Path, trust: bool = False) -> Victim:
