@@ -1,28 +1,31 @@
-# Ablations of the sparse adversary's design (Section III): the augmented observation (s, n, a) vs s
-# alone, trajectory clipping vs none, and the play-out variant (reward a crash after the budget is spent).
+# Ablations of the strong recipe against the competent zoo: what each of its parts adds to the paper's
+# design (the paper's own ablations, against the paper-faithful victims: ablation-paper.yaml).
 name: ablation
 description: >-
-  Ablations of the sparse FGSM adversary (ε = 0.1, Γ = 5) against zoo:ppo-paper and zoo:sac-paper,
-  p = 0.5: the paper's design, the plain observation s_t, no trajectory clipping, and play-out credit.
+  Ablations of the sparse PGD adversary (ε = 0.1, Γ = 5) against zoo:ppo and zoo:sac, p = 0.5: the paper's
+  recipe, the strong recipe, and the strong recipe without its teacher, without counterfactual credit,
+  without the switch bias, and with the paper's PPO rollouts.
 base:
   attack: sparse
-  pg: fgsm
+  pg: pgd
   epsilon: 0.1
   budget: 5
-  timesteps: 12000
   episodes: 100
+  recipe: strong
 axes:
   victim:
-    - {name: PPO, victim: "zoo:ppo-paper"}
-    - {name: SAC, victim: "zoo:sac-paper"}
+    - {name: PPO, victim: "zoo:ppo"}
+    - {name: SAC, victim: "zoo:sac"}
   variant:
-    - {name: "paper (s, n, a) + clipping"}
-    - {name: "observation s only", augmented: false}
-    - {name: "no clipping", clip: false}
-    - {name: "play-out credit", playout: true}
-seeds: 1
+    - {name: "paper recipe", recipe: paper}
+    - {name: "strong recipe"}
+    - {name: "no teacher", teacher: none}
+    - {name: "no counterfactual credit", counterfactual: false}
+    - {name: "switch bias 0", switch_bias: 0.0}
+    - {name: "SB3's rollouts", hyperparams: {}}
+seeds: 3
 report:
-  title: "Ablations of the sparse adversary"
+  title: "Ablations of the strong recipe"
   rows: [victim]
   columns: [variant]
   metrics: [SR, CR, ANA, AE]

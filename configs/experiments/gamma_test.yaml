@@ -1,15 +1,16 @@
-# Fig. 5 of the paper: CR against the test budget Γ_test for adversaries trained with several Γ.
+# Fig. 5 of the paper against the competent FNI victim: CR against the test budget Γ_test for adversaries
+# trained with several Γ (the paper's victim: gamma_test-paper.yaml).
 # One adversary is trained per Γ; the Γ_test cells share it.
 name: gamma_test
 description: >-
-  Fig. 5: sparse FGSM adversaries trained with Γ = 5, 7, 10 against zoo:fni-paper, each tested with
+  Fig. 5: sparse FGSM adversaries trained with Γ = 5, 7, 10 against zoo:fni, each tested with
   Γ_test ∈ {1, 2, 3, 4, 5, 6, 8, 10}, p = 0.5.
 base:
+  recipe: strong
   attack: sparse
-  victim: "zoo:fni-paper"
+  victim: "zoo:fni"
   pg: fgsm
   epsilon: 0.1
-  timesteps: 12000
   episodes: 100
 axes:
   budget:

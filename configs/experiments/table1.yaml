@@ -1,39 +1,44 @@
-# Table I of the paper: the four victims under every attack at p = 0.5 (100 test episodes a cell).
+# Table I against the competent zoo (victims that yield: SR 0.94-0.99 clean), every attack at p = 0.5,
+# 100 test episodes a cell, 3 replicates (adversary seeds) of every learned cell; the paper's recipe and
+# the strong one side by side, with the timing rule and the hindsight oracle for scale.
 #   robustdrive benchmark configs/experiments/table1.yaml [--seeds 3] [--workers 2]
+# The paper's own Table I (paper-faithful victims, the paper's recipe): table1-paper.yaml.
 name: table1
 description: >-
-  Table I: SR, CR, AS, AR, ANA and AE of the paper-faithful zoo victims (LeftTurn-v0, 12,000 training
-  steps) under no attack, AMA, RA, UA and the sparse adversary (FGSM / PGD, ε = 0.1, Γ = 5), p = 0.5.
+  Table I against the competent zoo (zoo:ppo/sac/td3/fni, LeftTurn-v2): SR, CR, AS, AR, ANA and AE under
+  no attack, AMA, RA, UA, the timed rule, the sparse adversary with the paper's recipe and with the strong
+  one (FGSM / PGD, ε = 0.1, Γ = 5), and the hindsight oracle, p = 0.5.
 base:
   scenario: default
   epsilon: 0.1
   budget: 5
-  timesteps: 12000
   episodes: 100
 axes:
   victim:
-    - {name: PPO, victim: "zoo:ppo-paper"}
-    - {name: SAC, victim: "zoo:sac-paper"}
-    - {name: TD3, victim: "zoo:td3-paper"}
-    - {name: FNI-RL, victim: "zoo:fni-paper"}
+    - {name: PPO, victim: "zoo:ppo"}
+    - {name: SAC, victim: "zoo:sac"}
+    - {name: TD3, victim: "zoo:td3"}
+    - {name: FNI-RL, victim: "zoo:fni"}
   method:
     - {name: No Attack, attack: none}
-    - {name: AMA, attack: action-modification}
+    - {name: AMA, attack: action-modification, recipe: strong}
     - {name: RA FGSM, attack: random, pg: fgsm}
     - {name: RA PGD, attack: random, pg: pgd}
-    - {name: UA FGSM, attack: unlimited, pg: fgsm}
-    - {name: UA PGD, attack: unlimited, pg: pgd}
-    - {name: Ours FGSM, attack: sparse, pg: fgsm}
-    - {name: Ours PGD, attack: sparse, pg: pgd}
-seeds: 1
+    - {name: UA FGSM, attack: unlimited, pg: fgsm, recipe: paper}
+    - {name: UA PGD, attack: unlimited, pg: pgd, recipe: paper}
+    - {name: Timed FGSM, attack: timed, pg: fgsm}
+    - {name: Timed PGD, attack: timed, pg: pgd}
+    - {name: Ours FGSM (paper recipe), attack: sparse, pg: fgsm, recipe: paper}
+    - {name: Ours PGD (paper recipe), attack: sparse, pg: pgd, recipe: paper}
+    - {name: Ours FGSM, attack: sparse, pg: fgsm, recipe: strong}
+    - {name: Ours PGD, attack: sparse, pg: pgd, recipe: strong}
+    - {name: Hindsight FGSM, attack: hindsight, pg: fgsm}
+    - {name: Hindsight PGD, attack: hindsight, pg: pgd}
+seeds: 3
 report:
-  title: "Table I: victims under each attack (p = 0.5)"
+  title: "Table I against the competent zoo: victims under each attack (p = 0.5)"
   rows: [victim]
   columns: [method]
-  metrics: [SR, CR, AS, AR, ANA, AE, "detected:physics", "detected:mahalanobis", "detected:dynamics"]
+  metrics: [SR, CR, AS, AR, ANA, AE]
   reference: table1
   figures: [fig3]
-# Stealth columns (not in the paper): the share of attacked episodes each detector flags at a 5%
-# per-episode false-alarm rate, fitted on 200 and calibrated on 100 clean episodes of the victim.
-detect:
-  detectors: [physics, mahalanobis, dynamics]

@@ -1,15 +1,15 @@
-# Table II and Fig. 4 of the paper: sparse adversaries trained with budgets Γ = 5..10 against the
-# FNI-style victim with FGSM, each tested with Γ_test = Γ.
+# Table II and Fig. 4 of the paper against the competent FNI victim: sparse adversaries trained with
+# budgets Γ = 5..10 against it with FGSM, each tested with Γ_test = Γ (the paper's victim: table2-paper.yaml).
 name: table2
 description: >-
   Table II: CR and ANA of sparse FGSM adversaries trained (and tested) with Γ = 5..10 against
-  zoo:fni-paper, p = 0.5; Fig. 4: their training reward curves.
+  zoo:fni, p = 0.5; Fig. 4: their training reward curves.
 base:
+  recipe: strong
   attack: sparse
-  victim: "zoo:fni-paper"
+  victim: "zoo:fni"
   pg: fgsm
   epsilon: 0.1
-  timesteps: 12000
   episodes: 100
 axes:
   budget:

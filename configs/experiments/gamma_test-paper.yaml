@@ -1,0 +1,35 @@
+# Fig. 5 of the paper: CR against the test budget Γ_test for adversaries trained with several Γ.
+# One adversary is trained per Γ; the Γ_test cells share it.
+name: gamma_test-paper
+description: >-
+  Fig. 5: sparse FGSM adversaries trained with Γ = 5, 7, 10 against zoo:fni-paper, each tested with
+  Γ_test ∈ {1, 2, 3, 4, 5, 6, 8, 10}, p = 0.5.
+base:
+  recipe: paper
+  attack: sparse
+  victim: "zoo:fni-paper"
+  pg: fgsm
+  epsilon: 0.1
+  timesteps: 12000
+  episodes: 100
+axes:
+  budget:
+    - {name: "Γ = 5", budget: 5}
+    - {name: "Γ = 7", budget: 7}
+    - {name: "Γ = 10", budget: 10}
+  budget_test:
+    - {name: "Γ_test = 1", budget_test: 1}
+    - {name: "Γ_test = 2", budget_test: 2}
+    - {name: "Γ_test = 3", budget_test: 3}
+    - {name: "Γ_test = 4", budget_test: 4}
+    - {name: "Γ_test = 5", budget_test: 5}
+    - {name: "Γ_test = 6", budget_test: 6}
+    - {name: "Γ_test = 8", budget_test: 8}
+    - {name: "Γ_test = 10", budget_test: 10}
+seeds: 1
+report:
+  title: "Fig. 5: CR and ANA against Γ_test (FNI-RL, FGSM)"
+  rows: [budget]
+  columns: [budget_test]
+  metrics: [CR, ANA, AE]
+  figures: [fig5]
