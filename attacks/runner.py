@@ -174,7 +174,8 @@ def train_adversary(s: AttackSettings, out: Path, progress: Callable[[str], None
             progress(f"cloned the oracle's {cost['teacher_attacks']} attacks in {demos.episodes} episodes "
                      f"(loss {cost['clone_loss']:.3f}); RL fine-tuning")  # fmt: skip
     try:
-        model.learn(total_timesteps=s.timesteps, callback=callback)
+        if s.timesteps > 0:
+            model.learn(total_timesteps=s.timesteps, callback=callback)
         cost["env_steps"] = sum(env.get_attr("env_steps")) + cost.get("teacher_env_steps", 0)
     finally:
         env.close()

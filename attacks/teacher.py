@@ -208,7 +208,7 @@ def demonstrations(s: AttackSettings, workers: int = 1, progress: Any = None) ->
 CLONE_STEPS, CLONE_LOG_STD = 4000, -1.0
 
 
-def clone(policy: Any, demos: Demonstrations, seed: int) -> float:
+def clone(policy: Any, demos: Demonstrations, seed: int, balance: float = 1.0) -> float:
     """Fit the PPO policy's mean to the demonstrations; returns the final weighted loss.
 
     Switch labels are weighted so that both classes count equally (attacks are ≈ 5% of the decisions);
@@ -219,7 +219,8 @@ def clone(policy: Any, demos: Demonstrations, seed: int) -> float:
     from robustdrive.victims.imitation import DaggerConfig, fit
 
     on = demos.switch > 0
-    w_switch = np.where(on, 0.5 / max(on.mean(), 1e-6), 0.5 / max(1.0 - on.mean(), 1e-6))
+    w_on = (0.5 / max(on.mean(), 1e-6)) ** balance
+    w_switch = np.where(on, w_on, 0.5 / max(1.0 - on.mean(), 1e-6))
     lure_weight = np.repeat((on * w_switch)[:, None], demos.lure.shape[1], axis=1)
     weights = np.column_stack([w_switch, lure_weight]).astype(np.float32)
     targets = np.column_stack([demos.switch, demos.lure])

@@ -145,8 +145,9 @@ class AttackSettings:
             raise ValueError(f"--epsilon must be >= 0, got {self.epsilon}")
         if self.budget < 1 or (self.budget_test is not None and self.budget_test < 0):
             raise ValueError("--budget must be >= 1 and --budget-test >= 0")
-        if self.episodes < 1 or self.timesteps < 1 or self.n_envs < 1:
-            raise ValueError("--episodes, --timesteps and --n-envs must be >= 1")
+        if self.episodes < 1 or self.n_envs < 1 or self.timesteps < (0 if self.teacher else 1):
+            raise ValueError("--episodes, --timesteps and --n-envs must be >= 1 (--timesteps 0: the "
+                             "teacher's clone alone, with --teacher)")
 
     @property
     def gamma_test(self) -> int:
@@ -195,7 +196,7 @@ class AttackSettings:
 RECIPES: dict[str, dict[str, Any]] = {
     "paper": {},
     "strong": {
-        "timesteps": 60_000,
+        "timesteps": 24_000,
         "counterfactual": True,
         "switch_bias": -1.0,
         "hyperparams": {"n_steps": 256},

@@ -38,7 +38,7 @@ def test_fields_added_later_are_left_out_at_the_value_earlier_runs_had() -> None
 
 def test_a_recipe_fills_the_fields_not_given_and_yields_to_those_given() -> None:
     strong = AttackSettings.from_dict({"recipe": "strong"})
-    assert (strong.timesteps, strong.counterfactual, strong.switch_bias) == (60_000, True, -1.0)
+    assert (strong.timesteps, strong.counterfactual, strong.switch_bias) == (24_000, True, -1.0)
     assert strong.hyperparams == RECIPES["strong"]["hyperparams"]
     assert AttackSettings.from_dict({"recipe": "paper"}) == AttackSettings()
     mine = AttackSettings.from_dict({"recipe": "strong", "timesteps": 500, "counterfactual": None,

@@ -3,7 +3,9 @@ evaluated adversary sees exactly (s_t, n_t/Γ, a_t) — nothing of the teacher o
 
 from __future__ import annotations
 
+import json
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -97,3 +99,22 @@ def _box_env(d: int) -> Any:
             return np.zeros(d, np.float32), 0.0, True, False, {}
 
     return Box()
+
+
+@pytest.mark.slow  # the teacher labels 4 episodes of the gap driver (forced lures), twice over seeds (~1 min)
+def test_teacher_labels_once_per_victim_and_the_clone_alone_is_an_adversary(tmp_path: Path) -> None:
+    from attacks.runner import run_attack
+    from attacks.teacher import store
+    from robustdrive.attack_settings import AttackSettings
+
+    base = {"attack": "action-modification", "victim": "driver:cautious", "env": "robustdrive/LeftTurn-v2",
+            "episodes": 4, "budget": 3, "teacher": "hindsight", "teacher_episodes": 4, "timesteps": 0,
+            "n_envs": 1}  # fmt: skip
+    runs = [AttackSettings.from_dict({**base, "seed": k}) for k in (0, 1)]
+    for k, s in enumerate(runs):
+        run_attack(s, tmp_path / f"s{k}")
+    costs = [json.loads((tmp_path / f"s{k}" / "train.json").read_text()) for k in (0, 1)]
+    assert costs[0]["teacher_episodes"] == 4 and costs[0]["teacher_env_steps"] > 0
+    assert costs[0]["teacher_env_steps"] == costs[1]["teacher_env_steps"]  # the same demonstrations
+    assert store(runs[0]) == store(runs[1]) and len(list(store(runs[0]).glob("*.npz"))) == 1
+    assert (tmp_path / "s0" / "records.json").is_file()
