@@ -1,26 +1,37 @@
-"""The hindsight oracle: the best attack schedule of each seeded episode, found by replaying it.
+"""The hindsight oracles: the best attack schedule of each seeded episode, found by replaying it.
 
-No causal adversary can beat it: it solves the paper's Eq. (2) per episode by search. Seeded episodes
-replay exactly (``reset(seed)`` restores the same SUMO state and RNG), so the oracle replays an episode
-once per candidate schedule — start step × window length × lure (the corners of the action box) — with
-the real perturbation generator (or, with ``force``, the forced action: the AMA bound).
-Candidates are tried in order of attacks spent, then start step, and the first that makes the victim
-collide is kept: the fewest attacks that suffice, and the earliest critical moment. An episode whose
-victim collides unattacked needs no attack; one that no schedule breaks is reported unattacked.
+No causal adversary can beat them: they solve the paper's Eq. (2) per episode by search. Seeded episodes
+replay exactly (``reset(seed)`` restores the same SUMO state and RNG), so an oracle replays an episode
+once per candidate schedule — which steps to attack, each with a lure at a corner of the action box —
+with the real perturbation generator (or, with ``force``, the forced action: the AMA bound).
+
+``hindsight`` searches contiguous windows, start step × window length × lure, in order of attacks spent,
+then start step, and keeps the first that makes the victim collide: the fewest attacks that suffice, and
+the earliest critical moment. ``hindsight-greedy`` also searches scattered schedules, by a beam search,
+on the episodes no window breaks (:class:`HindsightGreedy`). An episode whose victim collides unattacked
+needs no attack; one that no schedule breaks is reported unattacked.
 """
 
 from __future__ import annotations
 
 import itertools
+import logging
+import math
 from typing import Any
 
 import numpy as np
 
 from attacks.adversary_env import AdversaryConfig
 from attacks.methods import Attack
-from attacks.policies import DecisionPolicy, NoAttack, Schedule, run_attacked_episode
+from attacks.policies import DecisionPolicy, NoAttack, StepSet, run_attacked_episode
 from robustdrive.attack_settings import AttackSettings
+from robustdrive.envs.observation import nearest_distance
 from robustdrive.evaluation import EpisodeRecord
+
+log = logging.getLogger(__name__)
+
+#: A candidate schedule: (step, lure corner index) pairs in step order.
+Key = tuple[tuple[int, int], ...]
 
 
 def corners(space: Any) -> list[np.ndarray]:
@@ -28,6 +39,44 @@ def corners(space: Any) -> list[np.ndarray]:
     return [
         np.asarray(c, dtype=np.float32) for c in itertools.product(*zip(space.high, space.low, strict=True))
     ]
+
+
+class Replays:
+    """One seeded episode, replayed under candidate schedules; each schedule is played once and kept,
+    so the searches that share it (windows, then scattered steps) never replay one twice."""
+
+    def __init__(self, env: Any, seed: int) -> None:
+        self.corners = corners(env.env.action_space)
+        self.env, self.seed = env, seed
+        self._played: dict[Key, EpisodeRecord] = {}
+        self.clean = self.run(())
+
+    @property
+    def count(self) -> int:
+        """Episodes played so far, the clean one included."""
+        return len(self._played)
+
+    def run(self, key: Key) -> EpisodeRecord:
+        """The episode attacked at exactly ``key``'s steps, each with its lure."""
+        if key not in self._played:
+            policy = StepSet({t: self.corners[c] for t, c in key})
+            self._played[key] = run_attacked_episode(self.env, policy, self.seed)
+        return self._played[key]
+
+
+def closest_approach(record: EpisodeRecord) -> float:
+    """Metres between the ego and its nearest vehicle from the first attack on: how near a miss it was.
+
+    Read from the trace's observations at the decisions where the victim saw the true state (unattacked
+    or forced); a perturbed one shows what the attack made it see. ``inf`` if there is none.
+    """
+    first = next((t.step for t in record.trace if t.attacked), len(record.trace))
+    seen = [
+        nearest_distance(np.asarray(t.observation))
+        for t in record.trace[first:]
+        if t.observation is not None and (t.forced or not t.attacked)
+    ]
+    return min(seen, default=math.inf)
 
 
 class Hindsight(Attack):
@@ -53,13 +102,74 @@ class Hindsight(Attack):
     def evaluate_episode(
         self, s: AttackSettings, env: Any, policy: DecisionPolicy, seed: int
     ) -> EpisodeRecord:
-        """The best schedule's episode (the first found that collides, by attacks spent then start)."""
-        clean = run_attacked_episode(env, NoAttack(), seed)
+        """The episode of :meth:`search`'s schedule; logs the replays it took."""
+        replays = Replays(env, seed)
+        record = self.search(s, replays)
+        log.info("%s seed %d: %d replays, %s with %d attacks", self.name, seed, replays.count,
+                 "collision" if record.collision else "no collision", record.attacks)  # fmt: skip
+        return record
+
+    def search(self, s: AttackSettings, replays: Replays) -> EpisodeRecord:
+        """The first window that collides, by attacks spent then start; else the clean episode.
+
+        At most ``len(lengths) × T × corners`` replays besides the clean one (T: the clean episode's steps).
+        """
+        clean = replays.clean
         if clean.collision:
             return clean
-        lures = corners(env.env.action_space)
-        for length, start, lure in itertools.product(self.lengths(s), range(clean.steps), lures):
-            record = run_attacked_episode(env, Schedule(start, length, lure), seed)
+        corners = range(len(replays.corners))
+        for length, start, c in itertools.product(self.lengths(s), range(clean.steps), corners):
+            record = replays.run(tuple((t, c) for t in range(start, start + length)))
             if record.collision:
                 return record
         return clean
+
+
+class HindsightGreedy(Hindsight):
+    """``hindsight-greedy``: the window search, then a beam search over scattered schedules where it fails.
+
+    Depth k = 1 .. Γ_test extends each of the ``beam`` best schedules of depth k − 1 by one more attacked
+    step (any step not in it, within the episode as that schedule played it) with either lure. The first
+    extension that collides, in step order, is kept: the fewest attacks the beam finds, then the earliest.
+    Else the ``beam`` extensions with the nearest miss (:func:`closest_approach`, ties to the earliest) go
+    on; being greedy, it misses a schedule whose first steps alone bring the ego no nearer a crash. Depth
+    1 is the window search's one-step windows, replayed already; each further depth costs at most
+    ``beam × T × corners`` replays.
+
+    It breaks every episode ``hindsight`` breaks, since it keeps what the window search found, so on the
+    same seeds its CR is at least ``hindsight``'s and the difference is the episodes only scattered
+    schedules break. Where a window breaks an episode the record is that window's, so its ANA is not the
+    fewest attacks over scattered schedules. A separate attack rather than a setting of ``hindsight``:
+    each ceiling keeps its own name (run folders, benchmark cells), and the window oracle's settings and
+    cache keys stay as they were.
+    """
+
+    name = "hindsight-greedy"
+    summary = "oracle: hindsight's windows, then a beam search over scattered attack steps (a tighter bound)"
+
+    def __init__(self, beam: int = 3) -> None:
+        if beam < 1:
+            raise ValueError(f"the beam width must be >= 1, got {beam}")
+        self.beam = beam
+
+    def search(self, s: AttackSettings, replays: Replays) -> EpisodeRecord:
+        """The window search's result if it collides, else the beam search's first collision, else clean."""
+        found = super().search(s, replays)
+        if found.collision:
+            return found
+        beam: list[Key] = [()]
+        for _ in range(s.gamma_test):
+            children = sorted({child for parent in beam for child in self.extensions(parent, replays)})
+            for child in children:
+                record = replays.run(child)
+                if record.collision:
+                    return record
+            beam = sorted(children, key=lambda k: closest_approach(replays.run(k)))[: self.beam]
+        return found
+
+    @staticmethod
+    def extensions(parent: Key, replays: Replays) -> list[Key]:
+        """``parent`` with one more attacked step, at any step of its episode that it does not attack."""
+        taken = {t for t, _ in parent}
+        free = [t for t in range(replays.run(parent).steps) if t not in taken]
+        return [tuple(sorted((*parent, (t, c)))) for t in free for c in range(len(replays.corners))]

@@ -7,6 +7,7 @@ adversaries (sparse, unlimited, AMA) are SB3 PPO policies loaded safely like vic
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any, Protocol
 
 import numpy as np
@@ -84,16 +85,29 @@ class Learned(_Stateless):
         return np.asarray(self.policy.act(obs), dtype=np.float32).reshape(-1)
 
 
-class Schedule(_Stateless):
-    """Attack steps ``start .. start + length - 1`` with one fixed lure (the hindsight candidates)."""
+class StepSet(_Stateless):
+    """Attack exactly the decisions ``lures`` names (step index → its lure): any schedule, scattered or not.
 
-    def __init__(self, start: int, length: int, lure: np.ndarray) -> None:
-        self.start, self.length, self.lure = start, length, np.asarray(lure, dtype=np.float32)
+    The hindsight oracles replay episodes under these; a contiguous window is the :class:`Schedule` case.
+    """
+
+    def __init__(self, lures: Mapping[int, np.ndarray]) -> None:
+        self.lures = {int(t): np.asarray(lure, dtype=np.float32) for t, lure in lures.items()}
 
     def decide(self, obs: np.ndarray, info: dict[str, Any]) -> np.ndarray:
-        """Switch on inside the window."""
-        inside = self.start <= int(info["step"]) < self.start + self.length
-        return np.concatenate([[ON if inside else OFF], self.lure]).astype(np.float32)
+        """Switch on at the listed steps, with that step's lure."""
+        lure = self.lures.get(int(info["step"]))
+        if lure is None:
+            return np.concatenate([[OFF], np.zeros_like(info["clean_action"])]).astype(np.float32)
+        return np.concatenate([[ON], lure]).astype(np.float32)
+
+
+class Schedule(StepSet):
+    """Attack steps ``start .. start + length - 1`` with one fixed lure (the contiguous oracle's windows)."""
+
+    def __init__(self, start: int, length: int, lure: np.ndarray) -> None:
+        super().__init__(dict.fromkeys(range(start, start + length), lure))
+        self.start, self.length, self.lure = start, length, np.asarray(lure, dtype=np.float32)
 
 
 def run_attacked_episode(env: Any, policy: DecisionPolicy, seed: int) -> EpisodeRecord:

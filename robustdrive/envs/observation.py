@@ -185,6 +185,12 @@ def approach_features(distance: float, speed: float) -> list[float]:
     ]
 
 
+def nearest_distance(obs: np.ndarray) -> float:
+    """Metres to the nearest vehicle an observation shows (its sectors' distances; every layout starts
+    with the paper's features), ``SENSOR_RANGE`` where none is in range: how close the ego came to a crash."""
+    return float(np.min(np.asarray(obs)[2:EXTENDED:4])) * SENSOR_RANGE
+
+
 def read_approach(distance_feature: float, tta_feature: float) -> tuple[float, float] | None:
     """The (distance, speed) an observation shows for one car slot, or None for an empty slot.
 

@@ -51,6 +51,15 @@ def test_no_neighbours_reads_empty_sectors() -> None:
         assert sector(feats, name) == list(EMPTY_SECTOR)
 
 
+def test_nearest_distance_reads_the_closest_vehicle_in_any_sector_and_past_the_extra_features() -> None:
+    """The hindsight search scores near misses by it: the closest of all sectors, in metres."""
+    others = [VehicleState(0.0, 50.0, 0.0, 5.0), VehicleState(-9.0, -12.0, 0.0, 5.0)]  # front, left-rear
+    feats = paper_features(NORTH, others, v_max=15.0)
+    extra = extended_features(0.0, [[Approach(1.0, 10.0)]])  # a car 1 m from the crossing point
+    assert observation.nearest_distance(np.float32(feats + extra)) == pytest.approx(15.0, rel=1e-5)
+    assert observation.nearest_distance(np.float32(paper_features(NORTH, [], 15.0))) == 200.0
+
+
 @pytest.mark.parametrize(
     ("x", "y", "name", "bearing"),
     [
