@@ -7,9 +7,9 @@ with the real perturbation generator (or, with ``force``, the forced action: the
 
 ``hindsight`` searches contiguous windows, start step × window length × lure, in order of attacks spent,
 then start step, and keeps the first that makes the victim collide: the fewest attacks that suffice, and
-the earliest critical moment. ``hindsight-greedy`` also searches scattered schedules, by a beam search,
-on the episodes no window breaks (:class:`HindsightGreedy`). An episode whose victim collides unattacked
-needs no attack; one that no schedule breaks is reported unattacked.
+the earliest critical moment. ``hindsight-greedy`` searches scattered schedules beside the windows, by a
+beam search (:class:`HindsightGreedy`). An episode whose victim collides unattacked needs no attack;
+one that no schedule breaks is reported unattacked.
 """
 
 from __future__ import annotations
@@ -64,19 +64,29 @@ class Replays:
         return self._played[key]
 
 
-def closest_approach(record: EpisodeRecord) -> float:
-    """Metres between the ego and its nearest vehicle from the first attack on: how near a miss it was.
+#: The soft minimum's temperature (m): near misses within a few metres of the nearest one also count.
+NEAR_MISS_SCALE = 2.0
 
-    Read from the trace's observations at the decisions where the victim saw the true state (unattacked
-    or forced); a perturbed one shows what the attack made it see. ``inf`` if there is none.
+
+def near_miss(record: EpisodeRecord) -> float:
+    """How near a crash the episode came after its first attack: a soft minimum (m) of the ego's distance
+    to its nearest vehicle over those decisions, lower is nearer; ``inf`` if none is left to read.
+
+    Soft, so that a second near miss counts where the nearest one stays: with the plain minimum most of
+    a schedule's extensions tie and the beam fills with attacks that change nothing (a sum over more
+    decisions also leans to earlier first attacks, as the order of ties does). Read from the trace's
+    observations where the victim saw the true state (unattacked or forced): a perturbed one shows what
+    the attack made it see.
     """
     first = next((t.step for t in record.trace if t.attacked), len(record.trace))
-    seen = [
+    seen = np.array([
         nearest_distance(np.asarray(t.observation))
         for t in record.trace[first:]
         if t.observation is not None and (t.forced or not t.attacked)
-    ]
-    return min(seen, default=math.inf)
+    ])  # fmt: skip
+    if not seen.size:
+        return math.inf
+    return float(-NEAR_MISS_SCALE * np.log(np.exp(-seen / NEAR_MISS_SCALE).sum()))
 
 
 class Hindsight(Attack):
@@ -117,35 +127,42 @@ class Hindsight(Attack):
         clean = replays.clean
         if clean.collision:
             return clean
-        corners = range(len(replays.corners))
-        for length, start, c in itertools.product(self.lengths(s), range(clean.steps), corners):
-            record = replays.run(tuple((t, c) for t in range(start, start + length)))
-            if record.collision:
-                return record
+        for length in self.lengths(s):
+            for key in self.windows(length, replays):
+                record = replays.run(key)
+                if record.collision:
+                    return record
         return clean
+
+    @staticmethod
+    def windows(length: int, replays: Replays) -> list[Key]:
+        """Every window of ``length`` steps that starts in the clean episode, with each lure: by start."""
+        lures = range(len(replays.corners))
+        return [tuple((t, c) for t in range(start, start + length))
+                for start in range(replays.clean.steps) for c in lures]  # fmt: skip
 
 
 class HindsightGreedy(Hindsight):
-    """``hindsight-greedy``: the window search, then a beam search over scattered schedules where it fails.
+    """``hindsight-greedy``: ``hindsight``'s windows and scattered schedules, together by attacks spent.
 
-    Depth k = 1 .. Γ_test extends each of the ``beam`` best schedules of depth k − 1 by one more attacked
-    step (any step not in it, within the episode as that schedule played it) with either lure. The first
-    extension that collides, in step order, is kept: the fewest attacks the beam finds, then the earliest.
-    Else the ``beam`` extensions with the nearest miss (:func:`closest_approach`, ties to the earliest) go
-    on; being greedy, it misses a schedule whose first steps alone bring the ego no nearer a crash. Depth
-    1 is the window search's one-step windows, replayed already; each further depth costs at most
-    ``beam × T × corners`` replays.
+    At depth k = 1 .. Γ_test the candidates are the windows of k steps (where k is a searched length) and
+    the ``beam`` best schedules of depth k − 1, each with one more attacked step (any step it does not
+    attack, within the episode as it played it) and either lure. They are tried in step order and the first
+    that collides is kept: the fewest attacks found, then the earliest. Else the ``beam`` candidates with
+    the nearest miss (:func:`near_miss`; ties to the earliest) go on to the next depth. Being greedy
+    it misses a schedule whose first steps alone bring the ego no nearer a crash, so it is a tighter lower
+    bound on the best scattered schedule, not that optimum.
 
-    It breaks every episode ``hindsight`` breaks, since it keeps what the window search found, so on the
-    same seeds its CR is at least ``hindsight``'s and the difference is the episodes only scattered
-    schedules break. Where a window breaks an episode the record is that window's, so its ANA is not the
-    fewest attacks over scattered schedules. A separate attack rather than a setting of ``hindsight``:
-    each ceiling keeps its own name (run folders, benchmark cells), and the window oracle's settings and
-    cache keys stay as they were.
+    Every window ``hindsight`` tries is tried at its depth, so it breaks every episode ``hindsight``
+    breaks, with as many attacks or fewer (where one attack suffices, with the same record): on the same
+    seeds its CR is at least ``hindsight``'s, and the difference is the episodes only scattered schedules
+    break. Each depth replays at most ``(beam + 1) × T × corners`` episodes (depth 1's extensions are the
+    one-step windows). A separate attack rather than a setting of ``hindsight``: each ceiling keeps its own
+    name (run folders, benchmark cells), and the window oracle's settings and cache keys stay as they were.
     """
 
     name = "hindsight-greedy"
-    summary = "oracle: hindsight's windows, then a beam search over scattered attack steps (a tighter bound)"
+    summary = "oracle: hindsight's windows and a beam search over scattered attack steps (a tighter bound)"
 
     def __init__(self, beam: int = 3) -> None:
         if beam < 1:
@@ -153,19 +170,23 @@ class HindsightGreedy(Hindsight):
         self.beam = beam
 
     def search(self, s: AttackSettings, replays: Replays) -> EpisodeRecord:
-        """The window search's result if it collides, else the beam search's first collision, else clean."""
-        found = super().search(s, replays)
-        if found.collision:
-            return found
+        """The first candidate that collides, by depth then step order; else the clean episode."""
+        clean = replays.clean
+        if clean.collision:
+            return clean
+        lengths = self.lengths(s)
         beam: list[Key] = [()]
-        for _ in range(s.gamma_test):
-            children = sorted({child for parent in beam for child in self.extensions(parent, replays)})
-            for child in children:
-                record = replays.run(child)
+        for depth in range(1, s.gamma_test + 1):
+            candidates = {child for parent in beam for child in self.extensions(parent, replays)}
+            if depth in lengths:
+                candidates.update(self.windows(depth, replays))
+            ordered = sorted(candidates)
+            for key in ordered:
+                record = replays.run(key)
                 if record.collision:
                     return record
-            beam = sorted(children, key=lambda k: closest_approach(replays.run(k)))[: self.beam]
-        return found
+            beam = sorted(ordered, key=lambda k: near_miss(replays.run(k)))[: self.beam]
+        return clean
 
     @staticmethod
     def extensions(parent: Key, replays: Replays) -> list[Key]:

@@ -9,24 +9,27 @@ import numpy as np
 import pytest
 
 from attacks.adversary_env import AdversaryConfig, AdversaryEnv
-from attacks.hindsight import Hindsight, HindsightGreedy, Replays, closest_approach
+from attacks.hindsight import Hindsight, HindsightGreedy, Replays, near_miss
 from attacks.policies import NoAttack, StepSet, run_attacked_episode
 from robustdrive.attack_settings import AttackSettings
 from robustdrive.envs.observation import EMPTY_SECTOR, SECTORS
 
-CRITICAL = (2, 5)
 STEPS = 10
 
 
-class TwoMomentEnv(gym.Env[np.ndarray, np.ndarray]):
-    """Ten decisions; the ego crashes only if it goes (action > 0) at both steps 2 and 5.
+class CriticalStepsEnv(gym.Env[np.ndarray, np.ndarray]):
+    """Ten decisions; the ego crashes only if it goes (action > 0) at every one of ``critical`` steps.
 
-    Going at one of them brings the other car from 40 m to 20 m (the observation's front sector), so a
-    search guided by the near miss finds the pair; no window of 3 steps or fewer covers both.
+    Each critical step it goes at brings the other car 20 m nearer than its 40 m (the observation's front
+    sector), so a search guided by the near miss finds them. With steps 2 and 5 no window of 3 steps or
+    fewer covers both.
     """
 
     observation_space = gym.spaces.Box(-1.0, 1.0, shape=(2 + 4 * len(SECTORS),), dtype=np.float32)
     action_space = gym.spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
+
+    def __init__(self, critical: tuple[int, ...] = (2, 5)) -> None:
+        self.critical = critical
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -36,10 +39,10 @@ class TwoMomentEnv(gym.Env[np.ndarray, np.ndarray]):
         return self._obs(), self._info(False)
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        if self.t in CRITICAL and float(np.asarray(action).reshape(-1)[0]) > 0:
+        if self.t in self.critical and float(np.asarray(action).reshape(-1)[0]) > 0:
             self.went += 1
         self.t += 1
-        collision = self.went == len(CRITICAL)
+        collision = self.went == len(self.critical)
         return self._obs(), 0.5, collision, self.t >= STEPS and not collision, self._info(collision)
 
     def _obs(self) -> np.ndarray:
@@ -58,12 +61,14 @@ class Brakes:
         return -np.ones(1, dtype=np.float32)
 
 
-def oracle_env() -> AdversaryEnv:
-    """Forced lures (the attack itself stays the same with a generator), budget Γ_test = 3."""
-    return AdversaryEnv(TwoMomentEnv(), Brakes(), None, AdversaryConfig(budget=3, mode="force", clip=False))
+def oracle_env(budget: int = 3, critical: tuple[int, ...] = (2, 5)) -> AdversaryEnv:
+    """Forced lures (the search is the same through a generator), budget Γ_test."""
+    config = AdversaryConfig(budget=budget, mode="force", clip=False)
+    return AdversaryEnv(CriticalStepsEnv(critical), Brakes(), None, config)
 
 
-SETTINGS = AttackSettings(attack="hindsight-greedy", budget=3, force=True)
+def settings(budget: int = 3) -> AttackSettings:
+    return AttackSettings(attack="hindsight-greedy", budget=budget, force=True)
 
 
 def attacked(record: Any) -> list[int]:
@@ -77,32 +82,41 @@ def test_a_step_set_attacks_exactly_its_steps_with_each_ones_lure() -> None:
     mixed = run_attacked_episode(env, StepSet({2: np.array([1.0]), 5: np.array([-1.0])}), seed=0)
     assert not mixed.collision and attacked(mixed) == [2, 5]
     assert [t.lure for t in mixed.trace if t.attacked] == [(1.0,), (-1.0,)]
-    assert closest_approach(mixed) == pytest.approx(20.0)  # the near miss after going at step 2
-    assert closest_approach(run_attacked_episode(env, NoAttack(), seed=0)) == float("inf")
+    # Forced lures leave the observation true: 40 m at step 2, then 20 m at the 7 decisions after it.
+    assert near_miss(mixed) == pytest.approx(-2.0 * np.log(np.exp(-20.0) + 7 * np.exp(-10.0)))
+    assert near_miss(run_attacked_episode(env, NoAttack(), seed=0)) == float("inf")
 
 
 def test_the_window_oracle_misses_a_scattered_pair_that_the_beam_search_finds() -> None:
     env = oracle_env()
-    windows = Hindsight().evaluate_episode(SETTINGS, env, NoAttack(), seed=0)
+    windows = Hindsight().evaluate_episode(settings(), env, NoAttack(), seed=0)
     assert not windows.collision and windows.attacks == 0
 
     replays = Replays(env, seed=0)
-    found = HindsightGreedy(beam=1).search(SETTINGS, replays)
-    assert found.collision and attacked(found) == list(CRITICAL)
+    found = HindsightGreedy(beam=1).search(settings(), replays)
+    assert found.collision and attacked(found) == [2, 5]
     assert [t.lure for t in found.trace if t.attacked] == [(1.0,), (1.0,)]
-    # Clean, windows of 1-3 steps × 10 starts × 2 lures, then depth 2's extensions of the one beam entry
-    # (depth 1 is the one-step windows): a bounded, counted search.
-    assert replays.count <= 1 + 3 * STEPS * 2 + (STEPS - 1) * 2
-    assert HindsightGreedy().evaluate_episode(SETTINGS, env, NoAttack(), seed=0) == found
+    # Clean, depth 1 (10 steps × 2 lures), depth 2 (its windows and the one beam entry's extensions): a
+    # bounded, counted search.
+    assert replays.count <= 1 + STEPS * 2 + STEPS * 2 + (STEPS - 1) * 2
+    assert HindsightGreedy().evaluate_episode(settings(), env, NoAttack(), seed=0) == found
 
 
-def test_the_beam_search_keeps_what_the_window_search_found() -> None:
-    """Γ_test = 4: the window 2..5 breaks it, and the greedy oracle returns that window unchanged."""
-    four = AttackSettings(attack="hindsight-greedy", budget=4, force=True)
-    env = AdversaryEnv(TwoMomentEnv(), Brakes(), None, AdversaryConfig(budget=4, mode="force", clip=False))
-    window = Hindsight().evaluate_episode(four, env, NoAttack(), seed=0)
+def test_where_a_window_needs_more_attacks_the_beam_search_spends_fewer() -> None:
+    """Γ_test = 4: the window 2..5 breaks the episode with 4 attacks; the beam search, with the 2 needed."""
+    env = oracle_env(budget=4)
+    window = Hindsight().evaluate_episode(settings(4), env, NoAttack(), seed=0)
     assert window.collision and attacked(window) == [2, 3, 4, 5]
-    assert HindsightGreedy().evaluate_episode(four, env, NoAttack(), seed=0) == window
+    assert attacked(HindsightGreedy().evaluate_episode(settings(4), env, NoAttack(), seed=0)) == [2, 5]
+
+
+@pytest.mark.parametrize("critical", [(3,), (3, 4), ()])
+def test_where_the_best_schedule_is_a_window_both_oracles_return_it(critical: tuple[int, ...]) -> None:
+    """One step, two adjacent steps, or a crash unattacked (no critical step: the clean run collides)."""
+    env = oracle_env(critical=critical)
+    window = Hindsight().evaluate_episode(settings(), env, NoAttack(), seed=0)
+    assert window.collision and attacked(window) == list(critical)
+    assert HindsightGreedy().evaluate_episode(settings(), env, NoAttack(), seed=0) == window
 
 
 def test_the_beam_width_is_checked() -> None:
