@@ -31,6 +31,10 @@ def key_value(pair: str) -> tuple[str, Any]:
     return key, yaml.safe_load(value)
 
 
+#: Teacher episodes labelled by default (``--teacher-episodes``).
+TEACHER_EPISODES = 200
+
+
 @dataclass(frozen=True)
 class AttackSettings:
     """Everything that defines one attack run (written to the run folder's ``config.yaml``)."""
@@ -104,7 +108,9 @@ class AttackSettings:
         metadata=_flag("clone the hindsight oracle's demonstrations before RL: hindsight, or none"),
     )
     #: Teacher episodes the oracle labels (seeds from ``robustdrive.seeds.TEACHER``).
-    teacher_episodes: int = field(default=200, metadata=_flag("episodes the teacher labels", type=int))
+    teacher_episodes: int = field(
+        default=TEACHER_EPISODES, metadata=_flag("episodes the teacher labels", type=int)
+    )
     #: Initial mean of the switch p_t (0: the paper's PPO init, attacking half the steps at first). Below 0
     #: early exploration attacks rarely, so the budget is not spent before the critical moments are seen.
     switch_bias: float = field(
@@ -146,8 +152,10 @@ class AttackSettings:
         if self.budget < 1 or (self.budget_test is not None and self.budget_test < 0):
             raise ValueError("--budget must be >= 1 and --budget-test >= 0")
         if self.episodes < 1 or self.n_envs < 1 or self.timesteps < (0 if self.teacher else 1):
-            raise ValueError("--episodes, --timesteps and --n-envs must be >= 1 (--timesteps 0: the "
-                             "teacher's clone alone, with --teacher)")
+            raise ValueError(
+                "--episodes, --timesteps and --n-envs must be >= 1 (--timesteps 0: the "
+                "teacher's clone alone, with --teacher)"
+            )
 
     @property
     def gamma_test(self) -> int:
@@ -185,7 +193,9 @@ class AttackSettings:
         if out["recipe"] == "paper":
             del out["recipe"]
         if out["teacher"] is None:
-            del out["teacher"], out["teacher_episodes"]
+            del out["teacher"]
+        if out["teacher_episodes"] == TEACHER_EPISODES:
+            del out["teacher_episodes"]
         return out
 
 

@@ -15,7 +15,7 @@ OTHER = {
     "pg": "pgd", "epsilon": 0.05, "pgd_steps": 3, "budget": 2, "budget_test": 1, "timesteps": 64, "seed": 3,
     "n_envs": 2, "episodes": 9, "eval_seed": 12, "augmented": False, "clip": False, "playout": True,
     "counterfactual": True, "switch_bias": -0.5, "hyperparams": {"n_steps": 32}, "force": True,
-    "hindsight_lengths": (1, 3), "detector": "d.npz",
+    "hindsight_lengths": (1, 3), "detector": "d.npz", "teacher": "hindsight", "teacher_episodes": 7,
 }  # fmt: skip
 
 
