@@ -3,8 +3,8 @@
 name: ablation
 description: >-
   Ablations of the sparse PGD adversary (ε = 0.1, Γ = 5) against zoo:ppo and zoo:sac, p = 0.5: the paper's
-  recipe, the strong recipe, and the strong recipe without its teacher, without counterfactual credit,
-  without the switch bias, and with the paper's PPO rollouts.
+  recipe, the strong recipe, and the strong recipe with the oracle as a teacher, without counterfactual
+  credit, without the switch bias, and with SB3's PPO rollouts.
 base:
   attack: sparse
   pg: pgd
@@ -19,7 +19,7 @@ axes:
   variant:
     - {name: "paper recipe", recipe: paper}
     - {name: "strong recipe"}
-    - {name: "no teacher", teacher: none}
+    - {name: "with the oracle teacher", teacher: hindsight}
     - {name: "no counterfactual credit", counterfactual: false}
     - {name: "switch bias 0", switch_bias: 0.0}
     - {name: "SB3's rollouts", hyperparams: {}}

@@ -59,11 +59,16 @@ def test_every_shipped_experiment_loads_and_resolves() -> None:
         exp = Experiment.load(path)
         cells, jobs, _ = plan(exp, Path("/nonexistent"))
         sizes[exp.name] = (len(cells), sum(j.kind == "train" for j in jobs))
-        if exp.name == "table1":  # and one detector fit per victim for its detection columns
+        if exp.name == "table1-paper":  # and one detector fit per victim for its detection columns
             assert sum(j.kind == "fit" for j in jobs) == 4
-    assert sizes["table1"] == (32, 20)  # 4 victims x 8 methods; AMA, UA x2 and sparse x2 learn
-    assert sizes["gamma_test"] == (24, 3)  # one adversary per training Γ, shared by its Γ_test cells
-    assert sizes["table2"] == (6, 6) and sizes["table3"] == (64, 40) and sizes["ablation"] == (8, 8)
+    assert sizes["table1-paper"] == (32, 20)  # 4 victims x 8 methods; AMA, UA x2 and sparse x2 learn
+    # 4 victims x 14 methods x 3 replicates; AMA, UA x2, sparse x2 with each recipe learn
+    assert sizes["table1"] == (168, 84)
+    for name in ("gamma_test", "gamma_test-paper"):
+        assert sizes[name] == (24, 3)  # one adversary per training Γ, shared by its Γ_test cells
+    assert sizes["table2"] == sizes["table2-paper"] == (6, 6)
+    assert sizes["table3"] == sizes["table3-paper"] == (64, 40)
+    assert sizes["ablation-paper"] == (8, 8) and sizes["ablation"] == (36, 36)
 
 
 def test_cache_key_is_stable_and_ignores_key_order() -> None:
@@ -79,7 +84,8 @@ def test_resolved_key_is_sensitive_to_every_attack_setting() -> None:
         "pg": "pgd", "epsilon": 0.2, "pgd_steps": 3, "budget": 4, "budget_test": 2, "timesteps": 65,
         "seed": 7, "n_envs": 2, "episodes": 4, "eval_seed": 11, "augmented": False, "clip": False,
         "playout": True, "counterfactual": True, "switch_bias": -1.0, "hyperparams": {"n_steps": 32},
-        "force": True, "hindsight_lengths": [1],
+        "force": True, "hindsight_lengths": [1], "recipe": "strong", "teacher": "hindsight",
+        "teacher_episodes": 7,
     }  # fmt: skip
     fields = {f.name for f in dataclasses.fields(AttackSettings)}
     assert fields <= set(changed) | {"detector"}, "a new AttackSettings field needs a line here"
