@@ -16,7 +16,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import logging
-import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -28,9 +27,9 @@ import gymnasium as gym
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv, VecMonitor
 
-from attacks.adversary_env import AdversaryConfig, AdversaryEnv
-from attacks.methods import Attack
-from robustdrive import registry, seeds
+from attacks.adversary_env import AdversaryEnv
+from attacks.build import load_adversary, make_adversary_env, make_attack, make_generator, worker_threads
+from robustdrive import seeds
 from robustdrive.attack_settings import AttackSettings
 from robustdrive.evaluation import EpisodeRecord, PairedTest, attack_metrics, paired_test
 from robustdrive.evaluation.parallel import map_parallel
@@ -38,57 +37,6 @@ from robustdrive.io import atomic_write, atomic_write_text
 from robustdrive.runs import open_run
 
 log = logging.getLogger(__name__)
-
-
-def make_generator(s: AttackSettings) -> Any:
-    """The perturbation generator named by ``s.pg``, from the registry."""
-    factory = registry.load(registry.PERTURBATIONS, s.pg)
-    extra = {"detector": s.detector} if s.detector else {}
-    return factory(epsilon=s.epsilon, steps=s.pgd_steps, **extra)
-
-
-def make_attack(name: str) -> Attack:
-    """The registered attack ``name``."""
-    cls = registry.load(registry.ATTACKS, name)
-    attack: Attack = cls()
-    return attack
-
-
-def load_attack_victim(spec: str, env: Any) -> Any:
-    """A victim checkpoint / ``zoo:NAME``, or a scripted ``driver:NAME`` reading the observation."""
-    from robustdrive.envs.drivers import DRIVERS
-    from robustdrive.victims import DRIVER_PREFIX, check_spaces, load_victim
-
-    if spec.startswith(DRIVER_PREFIX):
-        name = spec[len(DRIVER_PREFIX) :]
-        if name not in DRIVERS:
-            raise ValueError(f"unknown driver {name!r}; choose one of {sorted(DRIVERS)}")
-        return DRIVERS[name]()
-    victim = load_victim(spec)
-    check_spaces(victim, env, spec)
-    return victim
-
-
-def make_adversary_env(s: AttackSettings, attack: Attack, config: AdversaryConfig) -> AdversaryEnv:
-    """The driving env, the frozen victim and the generator, wrapped for the adversary."""
-    import robustdrive  # noqa: F401  (registers the env ids in a worker)
-
-    if s.env is None:
-        raise ValueError("the attack settings name no env; pass --env or let the CLI infer it")
-    env = gym.make(s.env, scenario=s.scenario)
-    try:
-        victim = load_attack_victim(s.victim, env)
-    except (ValueError, FileNotFoundError):
-        env.close()
-        raise
-    generator = make_generator(s) if attack.perturbs and config.mode == "perturb" else None
-    if generator is not None and not hasattr(victim, "action_tensor"):
-        env.close()
-        raise ValueError(
-            f"{s.victim} has no differentiable action, so {s.pg} cannot perturb it; "
-            "attack it with --force (the lure is executed) or --attack action-modification"
-        )
-    return AdversaryEnv(env.unwrapped, victim, generator, config)
 
 
 class _Progress(BaseCallback):
@@ -110,15 +58,6 @@ class _Progress(BaseCallback):
             self.say(f"adversary step {self.num_timesteps}/{self.total}: {self.episodes} episodes, "
                      f"mean reward (last 100: {self.label}) {rate:.2f}")  # fmt: skip
         return True
-
-
-def worker_threads() -> None:
-    """One torch (and OpenMP) thread in a process that steps envs: more cost ≈ 9× on 2 cores
-    (SUMO-NOTES, "Torch threads in parallel env processes")."""
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
-    import torch
-
-    torch.set_num_threads(1)
 
 
 def _training_env(s: AttackSettings) -> AdversaryEnv:
@@ -184,23 +123,6 @@ def train_adversary(s: AttackSettings, out: Path, progress: Callable[[str], None
     atomic_write(path, model.save)
     atomic_write_text(out / "train.json", json.dumps(cost, indent=2))
     return path
-
-
-def load_adversary(path: str | None, env: AdversaryEnv) -> Any:
-    """A trained adversary (loaded safely, like a victim) whose spaces must match this AdversaryEnv's."""
-    if path is None:
-        return None
-    from robustdrive.victims import load_victim
-
-    adversary = load_victim(path)
-    for what, theirs, ours in (("observation", adversary.observation_space, env.observation_space),
-                               ("action", adversary.action_space, env.action_space)):  # fmt: skip
-        if theirs.shape != ours.shape:
-            raise ValueError(
-                f"adversary {path} expects {what}s of shape {theirs.shape} but this attack's AdversaryEnv "
-                f"has {ours.shape}: it was trained against another victim, env or --plain-obs setting"
-            )
-    return adversary
 
 
 def _evaluate_chunk(s: AttackSettings, adversary: str | None, chunk: range) -> list[EpisodeRecord]:

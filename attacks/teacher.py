@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from attacks.hindsight import Hindsight, corners
+from attacks.hindsight import Hindsight, Replays
 from attacks.policies import DecisionPolicy, NoAttack, Schedule, run_attacked_episode
 from robustdrive import seeds
 from robustdrive.attack_settings import AttackSettings
@@ -93,7 +93,7 @@ class _Recorder:
 def oracle_settings(s: AttackSettings) -> AttackSettings:
     """The oracle that teaches ``s``'s adversary: the same victim, generator (or forced lures, for an
     attack that forces them) and training budget Γ."""
-    from attacks.runner import make_attack
+    from attacks.build import make_attack
 
     forces = s.force or make_attack(s.attack).eval_config(s).mode == "force"
     return dataclasses.replace(s, attack="hindsight", budget_test=s.budget, force=forces)
@@ -108,22 +108,24 @@ def critical_window(env: Any, seed: int, budget: int) -> Schedule | None:
     (its ANA is ≈ 1.3), and a window of the whole budget finds the rest.
     ``None``: the episode crashes unattacked, or no window breaks it.
     """
-    clean = run_attacked_episode(env, NoAttack(), seed)
-    if clean.collision:
+    replays = Replays(env, seed)
+    if replays.clean.collision:
         return None
+
+    def crashes(start: int, length: int, c: int) -> bool:
+        return replays.run(tuple((t, c) for t in range(start, start + length))).collision
+
     for length in dict.fromkeys((1, budget)):
-        for start, lure in itertools.product(range(clean.steps), corners(env.env.action_space)):
-            if run_attacked_episode(env, Schedule(start, length, lure), seed).collision:
-                for shorter in range(2, length):
-                    if run_attacked_episode(env, Schedule(start, shorter, lure), seed).collision:
-                        return Schedule(start, shorter, lure)
-                return Schedule(start, length, lure)
+        for start, c in itertools.product(range(replays.clean.steps), range(len(replays.corners))):
+            if crashes(start, length, c):
+                fewest = next((n for n in range(2, length) if crashes(start, n, c)), length)
+                return Schedule(start, fewest, replays.corners[c])
     return None
 
 
 def _label(s: AttackSettings, chunk: range) -> Demonstrations:
     """The teacher's demonstrations on the episodes ``chunk`` (a worker's job)."""
-    from attacks.runner import make_adversary_env, worker_threads
+    from attacks.build import make_adversary_env, worker_threads
 
     worker_threads()
     oracle = Hindsight()

@@ -42,7 +42,7 @@ class _Lure:
 
 
 def _chunk(settings: dict[str, Any], adversary: str, variant: str, chunk: range) -> list[Any]:
-    from attacks.runner import load_adversary, make_adversary_env, make_attack, worker_threads
+    from attacks.build import load_adversary, make_adversary_env, make_attack, worker_threads
     from robustdrive.attack_settings import AttackSettings
 
     worker_threads()

@@ -45,8 +45,8 @@ def _futures(settings: dict[str, Any], futures: int, records: list[dict[str, Any
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     import torch
 
+    from attacks.build import make_adversary_env, make_attack
     from attacks.policies import NoAttack, Schedule
-    from attacks.runner import make_adversary_env, make_attack
     from robustdrive.attack_settings import AttackSettings
 
     torch.set_num_threads(1)

@@ -7,8 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
+from attacks.build import make_adversary_env, make_attack
 from attacks.policies import RandomLure, run_attacked_episode
-from attacks.runner import make_adversary_env, make_attack
 from robustdrive.attack_settings import AttackSettings
 from robustdrive.cli import main
 
