@@ -66,11 +66,13 @@ class AttackSettings:
     #: any of them given explicitly overrides it. The dataclass's own defaults are the paper's recipe.
     recipe: str = field(
         default="paper",
-        metadata=_flag("adversary training recipe: strong (the CLI's default) or paper (as published)",
-                       default="strong"),
+        metadata=_flag("adversary training recipe: strong (the CLI's default) or paper (as published); "
+                       "the training flags given override it", default="strong", choices=("strong", "paper")),
     )  # fmt: skip
     #: Adversary training steps (the paper: 12,000, SB3 PPO defaults).
-    timesteps: int = field(default=12_000, metadata=_flag("adversary training steps", type=int))
+    timesteps: int = field(
+        default=12_000, metadata=_flag("adversary training steps (default: the recipe's)", type=int)
+    )
     #: Seed of the adversary's training (model and env).
     seed: int = field(default=0, metadata=_flag("adversary training seed", type=int))
     #: Env processes the adversary trains in (one SUMO each; 1: in this process, as the paper's recipe).
