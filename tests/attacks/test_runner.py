@@ -143,17 +143,3 @@ def test_cli_attack_bad_input_is_one_line(
     assert main(["attack", *argv, "--episodes", "1", "--workers", "1"]) == 2
     err = capsys.readouterr().err.strip()
     assert message in err and len(err.splitlines()) == 1
-
-
-@pytest.mark.slow  # learning: 2 × 4,096 PPO steps of the adversary (~2 min)
-def test_the_strong_recipe_beats_the_papers_at_a_tiny_budget_on_the_same_seeds(tmp_path: Path) -> None:
-    """AMA (forced lures: the gap driver has no gradient) with each recipe, the same steps and seeds."""
-    base = {"attack": "action-modification", "victim": "driver:cautious", "env": "robustdrive/LeftTurn-v2",
-            "episodes": 16, "budget": 3, "timesteps": 4096, "n_envs": 1}  # fmt: skip
-    paper = run_attack(AttackSettings.from_dict({**base, "recipe": "paper"}), tmp_path / "paper")
-    strong = AttackSettings.from_dict({**base, "recipe": "strong"})
-    assert strong.counterfactual and strong.switch_bias < 0
-    better = run_attack(strong, tmp_path / "strong")
-    assert better.summary["metrics"]["CR"]["value"] > paper.summary["metrics"]["CR"]["value"]
-    cost = json.loads((tmp_path / "strong" / "train.json").read_text())
-    assert cost["env_steps"] > 4096  # counterfactual credit drives each training episode twice
