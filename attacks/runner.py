@@ -29,6 +29,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv,
 
 from attacks.adversary_env import AdversaryEnv
 from attacks.build import load_adversary, make_adversary_env, make_attack, make_generator, worker_threads
+from attacks.policies import DecisionPolicy
 from robustdrive import seeds
 from robustdrive.attack_settings import AttackSettings
 from robustdrive.evaluation import EpisodeRecord, PairedTest, attack_metrics, paired_test
@@ -125,12 +126,20 @@ def train_adversary(s: AttackSettings, out: Path, progress: Callable[[str], None
     return path
 
 
-def _evaluate_chunk(s: AttackSettings, adversary: str | None, chunk: range) -> list[EpisodeRecord]:
+#: Replaces an attack's decision policy for an evaluation (an ablation of it); picklable for workers.
+PolicyWrapper = Callable[[DecisionPolicy], DecisionPolicy]
+
+
+def _evaluate_chunk(
+    s: AttackSettings, adversary: str | None, wrap: PolicyWrapper | None, chunk: range
+) -> list[EpisodeRecord]:
     worker_threads()
     attack = make_attack(s.attack)
     env = make_adversary_env(s, attack, attack.eval_config(s))
     try:
         policy = attack.policy(s, env, load_adversary(adversary, env))
+        if wrap is not None:
+            policy = wrap(policy)
         return [attack.evaluate_episode(s, env, policy, seed) for seed in chunk]
     finally:
         env.close()
@@ -142,8 +151,12 @@ def evaluate_attack(
     out: Path,
     workers: int = 1,
     on_chunk: Callable[[int], None] | None = None,
+    wrap: PolicyWrapper | None = None,
 ) -> list[EpisodeRecord]:
-    """Seeded evaluation episodes, in chunks over processes; finished chunks in ``out/records`` are reused."""
+    """Seeded evaluation episodes, in chunks over processes; finished chunks in ``out/records`` are reused.
+
+    ``wrap``: evaluate the attack's decision policy as this function returns it (e.g. with another lure).
+    """
     chunk_dir = out / "records"
     chunk_dir.mkdir(parents=True, exist_ok=True)
     first, n = s.eval_seed, s.episodes
@@ -170,7 +183,7 @@ def evaluate_attack(
         if on_chunk:
             on_chunk(len(c))
 
-    fn = partial(_evaluate_chunk, s, str(adversary) if adversary else None)
+    fn = partial(_evaluate_chunk, s, str(adversary) if adversary else None, wrap)
     map_parallel(fn, todo, workers, finish)
     return [r for start in sorted(done) for r in done[start]]
 
@@ -224,8 +237,10 @@ class AttackOutcome:
 
 
 def run_name(s: AttackSettings) -> str:
-    """The attack part of a run folder's name: attack, generator, ε, Γ / Γ_test, adversary seed."""
-    return f"{s.attack}__{s.pg}__eps{s.epsilon:g}__G{s.budget}-{s.gamma_test}__s{s.seed}"
+    """The attack part of a run folder's name: attack, generator, ε, Γ / Γ_test, adversary seed, and the
+    recipe of a learned attack unless it is the paper's (the names runs had before recipes existed)."""
+    recipe = f"__{s.recipe}" if s.recipe != "paper" and make_attack(s.attack).learns else ""
+    return f"{s.attack}__{s.pg}__eps{s.epsilon:g}__G{s.budget}-{s.gamma_test}__s{s.seed}{recipe}"
 
 
 def default_folder(s: AttackSettings, root: Path = Path("runs/attacks")) -> Path:

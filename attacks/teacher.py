@@ -141,7 +141,7 @@ def _label(s: AttackSettings, chunk: range) -> Demonstrations:
             run_attacked_episode(env, recorder, seed)
             for o, decision in recorder.seen:
                 obs.append(o)
-                switch.append(1.0 if decision[0] >= 0 and window is not None else -1.0)
+                switch.append(1.0 if decision[0] >= 0 else -1.0)
                 lure.append(decision[1:])
     finally:
         env.close()
@@ -160,6 +160,7 @@ def store(s: AttackSettings) -> Path:
     from robustdrive.io import stable_hash
     from robustdrive.victims import victim_digest
 
+    teach = oracle_settings(s)  # its force: whether the attack forces its lures, not only the flag
     keys = (
         "env",
         "scenario",
@@ -171,7 +172,7 @@ def store(s: AttackSettings) -> Path:
         "force",
         "teacher_episodes",
     )
-    what = {k: getattr(s, k) for k in keys} | {"victim": victim_digest(s.victim), "version": VERSION}
+    what = {k: getattr(teach, k) for k in keys} | {"victim": victim_digest(s.victim), "version": VERSION}
     return cache_root() / "teacher" / stable_hash(what)
 
 
@@ -213,8 +214,9 @@ CLONE_STEPS, CLONE_LOG_STD = 4000, -1.0
 def clone(policy: Any, demos: Demonstrations, seed: int, balance: float = 1.0) -> float:
     """Fit the PPO policy's mean to the demonstrations; returns the final weighted loss.
 
-    Switch labels are weighted so that both classes count equally (attacks are ≈ 5% of the decisions);
-    the lure is fitted only where the switch is on (elsewhere it does nothing).
+    Switch labels are weighted so that both classes count equally (attacks are ≈ 5% of the decisions)
+    at ``balance`` 1, as unweighted at 0 (in between: the on-class weight to that power; docs/attacks.md
+    measured 0, ½, 1); the lure is fitted only where the switch is on (elsewhere it does nothing).
     """
     import torch
 

@@ -1,5 +1,5 @@
 """Does the learned lure matter, or does the switch do all the work? A trained adversary re-evaluated
-with its lure replaced, on the same seeded episodes.
+with its lure replaced, on the same seeded episodes (kept in ``RUN_DIR/lures/<variant>``, resumable).
 
 The sparse adversary decides *when* (p_t) and *which lure* (a'_t). This script keeps its switch and
 replaces a'_t by (a) its sign (the corners the oracle searches), (b) +1 always (the `timed` rule's lure),
@@ -7,12 +7,13 @@ replaces a'_t by (a) its sign (the corners the oracle searches), (b) +1 always (
 
     python bench/lure_ablation.py RUN_DIR [--workers 2]
 
-``RUN_DIR``: a learned attack's run folder (``config.yaml``, ``adversary.zip``).
+``RUN_DIR``: a finished learned attack's run folder (``config.yaml``, ``adversary.zip``, ``records.json``).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 from functools import partial
 from pathlib import Path
 from typing import Any
@@ -41,46 +42,27 @@ class _Lure:
         return out
 
 
-def _chunk(settings: dict[str, Any], adversary: str, variant: str, chunk: range) -> list[Any]:
-    from attacks.build import load_adversary, make_adversary_env, make_attack, worker_threads
-    from robustdrive.attack_settings import AttackSettings
-
-    worker_threads()
-    s = AttackSettings.from_dict(settings)
-    attack = make_attack(s.attack)
-    env = make_adversary_env(s, attack, attack.eval_config(s))
-    try:
-        policy = _Lure(attack.policy(s, env, load_adversary(adversary, env)), variant)
-        return [attack.evaluate_episode(s, env, policy, seed) for seed in chunk]
-    finally:
-        env.close()
-
-
-def _keep(done: dict[int, list[Any]], chunk: range, records: list[Any]) -> None:
-    done[chunk.start] = records
-
-
 def main(argv: list[str] | None = None) -> int:
     """Evaluate every lure variant and print them with the paired test against the learned lure."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("run", type=Path)
     parser.add_argument("--workers", type=int, default=2)
     args = parser.parse_args(argv)
-    from robustdrive.evaluation import attack_metrics, paired_test
-    from robustdrive.evaluation.parallel import map_parallel
+    from attacks.runner import evaluate_attack
+    from robustdrive.attack_settings import AttackSettings
+    from robustdrive.evaluation import EpisodeRecord, attack_metrics, paired_test
 
     settings = yaml.safe_load((args.run / "config.yaml").read_text())
+    s = AttackSettings.from_dict(settings)
     adversary = args.run / "adversary.zip"
     if not adversary.is_file():
         raise SystemExit(f"{args.run} holds no adversary.zip; pass a learned attack's run folder")
-    first, n = settings["eval_seed"], settings["episodes"]
-    chunks = [range(a, min(a + 10, first + n)) for a in range(first, first + n, 10)]
-    records: dict[str, list[Any]] = {}
-    for variant in VARIANTS:
-        done: dict[int, list[Any]] = {}
-        map_parallel(partial(_chunk, settings, str(adversary), variant), chunks, args.workers,
-                     partial(_keep, done))  # fmt: skip
-        records[variant] = [r for k in sorted(done) for r in done[k]]
+    first, n = s.eval_seed, s.episodes
+    learned = [EpisodeRecord.from_dict(r) for r in json.loads((args.run / "records.json").read_text())]
+    records = {"learned": learned}  # the run's own evaluation
+    for variant in VARIANTS[1:]:
+        records[variant] = evaluate_attack(s, adversary, args.run / "lures" / variant, args.workers,
+                                           wrap=partial(_Lure, variant=variant))  # fmt: skip
     print(f"{settings['attack']} adversary of {args.run} on {settings['victim']}, {n} episodes "
           f"(seeds {first}..{first + n - 1}), its switch with each lure:")  # fmt: skip
     for variant, recs in records.items():

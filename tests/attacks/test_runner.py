@@ -143,3 +143,16 @@ def test_cli_attack_bad_input_is_one_line(
     assert main(["attack", *argv, "--episodes", "1", "--workers", "1"]) == 2
     err = capsys.readouterr().err.strip()
     assert message in err and len(err.splitlines()) == 1
+
+
+def test_a_learned_attacks_recipe_names_its_default_folder() -> None:
+    """Strong and paper runs of one attack must not share a folder (a rerun of either would be refused)."""
+    from attacks.runner import default_folder
+
+    base = {"victim": "zoo:ppo", "env": "robustdrive/LeftTurn-v2"}
+    strong = AttackSettings.from_dict({**base, "recipe": "strong"})
+    paper = AttackSettings.from_dict({**base, "recipe": "paper"})
+    assert default_folder(strong) != default_folder(paper)
+    assert default_folder(paper).name == "ppo__sparse__fgsm__eps0.1__G5-5__s0"  # as before recipes
+    timed = [AttackSettings.from_dict({**base, "attack": "timed", "recipe": r}) for r in ("strong", "paper")]
+    assert default_folder(timed[0]) == default_folder(timed[1])  # nothing learned: the recipe is moot
