@@ -48,15 +48,19 @@ class _Progress(BaseCallback):
         self.total, self.label, self.say = total, label, say
         self.every = max(1, total // 6)
         self.next = self.every
-        self.episodes = 0
+        self.episodes = self.start = 0
+
+    def _on_training_start(self) -> None:
+        self.start = self.num_timesteps  # a warm-started adversary counts on from its earlier training
 
     def _on_step(self) -> bool:
         self.episodes += sum("episode" in info for info in self.locals["infos"])
-        if self.num_timesteps >= self.next:
+        steps = self.num_timesteps - self.start
+        if steps >= self.next:
             self.next += self.every
             recent = [e["r"] for e in self.model.ep_info_buffer or []]  # SB3 keeps the last 100
             rate = sum(recent) / len(recent) if recent else 0.0
-            self.say(f"adversary step {self.num_timesteps}/{self.total}: {self.episodes} episodes, "
+            self.say(f"adversary step {steps}/{self.total}: {self.episodes} episodes, "
                      f"mean reward (last 100: {self.label}) {rate:.2f}")  # fmt: skip
         return True
 
@@ -80,8 +84,14 @@ def training_envs(s: AttackSettings, monitor: Path) -> VecEnv:
 ROLLOUT_SAMPLES = 2048
 
 
-def train_adversary(s: AttackSettings, out: Path, progress: Callable[[str], None] | None = None) -> Path:
+def train_adversary(
+    s: AttackSettings, out: Path, progress: Callable[[str], None] | None = None, init: Path | None = None
+) -> Path:
     """Train the attack's PPO adversary for ``s.timesteps`` steps; returns ``out/adversary.zip``.
+
+    ``init``: continue from this trained adversary (its weights and optimiser: a warm start, e.g. the
+    previous round's in adversarial training) instead of a fresh policy; the teacher and the switch's
+    initial bias then do not apply.
 
     With ``n_envs`` env processes, each collects ``2048 / n_envs`` steps a rollout (unless
     ``hyperparams`` say otherwise), so an update sees as many samples as SB3's default one-env PPO.
@@ -96,17 +106,22 @@ def train_adversary(s: AttackSettings, out: Path, progress: Callable[[str], None
     torch.set_num_threads(1)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    demos = teacher.demonstrations(s, s.n_envs, progress) if s.teacher else None
+    demos = teacher.demonstrations(s, s.n_envs, progress) if s.teacher and init is None else None
     env = training_envs(s, out / "monitor.csv")
     label = "collisions caused" if s.counterfactual else "collision rate"
     callback = _Progress(s.timesteps, label, progress) if progress is not None else None
     hyperparams = {"n_steps": ROLLOUT_SAMPLES // s.n_envs, **s.hyperparams}
-    model = PPO("MlpPolicy", env, seed=seeds.ADVERSARY_TRAINING.at(s.seed), device="cpu",
-                tensorboard_log=str(out / "tb"), verbose=0, **hyperparams)  # fmt: skip
-    if s.switch_bias:
+    seed = seeds.ADVERSARY_TRAINING.at(s.seed)
+    if init is not None:
+        model = PPO.load(init, env=env, device="cpu", tensorboard_log=str(out / "tb"))
+        model.set_random_seed(seed)
+    else:
+        model = PPO("MlpPolicy", env, seed=seed, device="cpu", tensorboard_log=str(out / "tb"), verbose=0,
+                    **hyperparams)  # fmt: skip
+    if s.switch_bias and init is None:
         with torch.no_grad():
             model.policy.action_net.bias[0] = s.switch_bias  # type: ignore[operator]
-    cost: dict[str, Any] = {"timesteps": s.timesteps}
+    cost: dict[str, Any] = {"timesteps": s.timesteps, "warm_start": str(init) if init else None}
     if demos is not None:
         cost |= teacher.summary(demos)
         cost["clone_loss"] = teacher.clone(model.policy, demos, seeds.ADVERSARY_TRAINING.at(s.seed))
@@ -115,7 +130,7 @@ def train_adversary(s: AttackSettings, out: Path, progress: Callable[[str], None
                      f"(loss {cost['clone_loss']:.3f}); RL fine-tuning")  # fmt: skip
     try:
         if s.timesteps > 0:
-            model.learn(total_timesteps=s.timesteps, callback=callback)
+            model.learn(total_timesteps=s.timesteps, callback=callback, reset_num_timesteps=init is None)
         cost["env_steps"] = sum(env.get_attr("env_steps")) + cost.get("teacher_env_steps", 0)
     finally:
         env.close()

@@ -277,6 +277,42 @@ def cmd_detect(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_adversarial_train(args: argparse.Namespace) -> int:
+    """Alternate training an attacker against the victim and hardening the victim against it."""
+    import shlex
+
+    from robustdrive import registry
+
+    loop = registry.load(registry.PIPELINES, "adversarial-train")  # the module defenses.adversarial
+    flags = ("rounds", "victim_steps", "budget", "pg", "seed", "n_envs", "epsilon")
+    overrides = {k: getattr(args, k) for k in flags}
+    config = loop.load_loop_config(args.config, **overrides)
+    if args.adversary_steps is not None:
+        config = loop.LoopConfig.from_dict(
+            {**_asdict(config), "adversary": {**config.adversary, "timesteps": args.adversary_steps}}
+        )
+    name = Path(args.victim.split(":", 1)[-1]).stem
+    out = Path(args.out) if args.out else Path("runs/adversarial") / f"{name}__s{config.seed}"
+    print(f"adversarial training of {args.victim}: {config.rounds} rounds, {config.pg} eps "
+          f"{config.epsilon:g} budget {config.budget}, run folder {out} "
+          "(rerun the same command to resume)")  # fmt: skip
+    try:
+        summary = loop.adversarial_train(config, args.victim, out, say=print,
+                                         command=shlex.join(sys.argv))  # fmt: skip
+    except KeyboardInterrupt:
+        print(f"interrupted; finished rounds are kept in {out}: rerun the same command to resume",
+              file=sys.stderr)  # fmt: skip
+        return 130
+    print(f"hardened victim: {summary['hardened']} (--victim takes it); rounds: {out / 'rounds.png'}")
+    return 0
+
+
+def _asdict(obj: Any) -> dict[str, Any]:
+    import dataclasses
+
+    return dataclasses.asdict(obj)
+
+
 def cmd_train_victim(args: argparse.Namespace) -> int:
     """Train one victim into a run folder, or resume an interrupted one."""
     import logging
@@ -496,6 +532,32 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="runs/detect", help="root of the per-victim detection folders")
     p.add_argument("--json", help="also write the result here")
     p.set_defaults(func=cmd_detect)
+
+    p = sub.add_parser(
+        "adversarial-train",
+        help="harden a victim at its critical moments: attack it, fine-tune it under attack, repeat",
+        description="Each round trains an attacker (the sparse adversary by default) against the current "
+        "victim, fine-tunes the victim in episodes that attacker perturbs (with a consistency term at the "
+        "attacked states and an anchor to the starting policy on clean states), and evaluates it on "
+        "held-out episodes against freshly trained attackers. Every round is checkpointed; a rerun of "
+        "the same command resumes.",
+    )
+    p.add_argument("--victim", required=True, help="checkpoint .zip or zoo:NAME (PPO, SAC, TD3 or FNI)")
+    p.add_argument(
+        "--config", default=None,
+        help="YAML file or packaged name (configs/adversarial: default, noise, every-step, "
+        "consistency-only, clean-finetune)",
+    )  # fmt: skip
+    p.add_argument("--rounds", type=int, default=None, help="rounds (default: the config's)")
+    p.add_argument("--adversary-steps", type=int, default=None, help="attacker training steps a round")
+    p.add_argument("--victim-steps", type=int, default=None, help="victim fine-tuning steps a round")
+    p.add_argument("--budget", type=int, default=None, help="Γ, attacks an episode")
+    p.add_argument("--pg", default=None, help="perturbation generator (fgsm, pgd)")
+    p.add_argument("--epsilon", type=float, default=None, help="L-inf radius in observation units")
+    p.add_argument("--seed", type=int, default=None, help="training seed")
+    p.add_argument("--n-envs", type=int, default=None, help="env processes (one SUMO each)")
+    p.add_argument("--out", help="run folder (default: runs/adversarial/<victim>__s<seed>)")
+    p.set_defaults(func=cmd_adversarial_train)
 
     p = sub.add_parser("zoo", help="the shipped victim zoo: list, or build from recorded settings")
     zsub = p.add_subparsers(dest="zoo_command")

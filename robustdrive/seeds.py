@@ -59,9 +59,12 @@ VICTIM_TRAINING = SeedRange("victim-training", 3_000_000, 4_000_000, "victim RL 
 #: Episodes the hindsight oracle labels as demonstrations for an adversary's teacher (``teacher_seed ..``).
 TEACHER = SeedRange("teacher", 4_000_000, 5_000_000, "oracle demonstrations for adversaries")
 
+#: The hardened victim's fine-tuning env in adversarial training (``start + 1000·seed + round``).
+HARDENING = SeedRange("hardening", 5_000_000, 6_000_000, "victim fine-tuning under attack")
+
 TABLE = (
     EVALUATION, CURVE, IMITATION, IMITATION_CHECK, ADVERSARY_TRAINING, DETECTOR_FIT, DETECTOR_CALIBRATION,
-    VICTIM_TRAINING, TEACHER,
+    VICTIM_TRAINING, TEACHER, HARDENING,
 )  # fmt: skip
 
 #: Replicate k of a benchmark evaluates on ``k * REPLICATE_STRIDE ..``: blocks of at most this many episodes.

@@ -231,7 +231,7 @@ def load_sb3(path: str | Path, trust: bool = False) -> SB3Victim:
     policy = policy_cls(
         info["observation_space"], info["action_space"], ConstantSchedule(0.0), **info["policy_kwargs"]
     )
-    state = _policy_state(path)
+    state = policy_state(path)
     try:
         missing, unexpected = policy.load_state_dict(state, strict=not info["slim"])
     except RuntimeError as exc:
@@ -251,7 +251,7 @@ def load_sb3(path: str | Path, trust: bool = False) -> SB3Victim:
     return SB3Victim(policy, info["algo"], str(path))
 
 
-def _policy_state(path: str | Path) -> dict[str, torch.Tensor]:
+def policy_state(path: str | Path) -> dict[str, torch.Tensor]:
     """The tensors of a checkpoint's ``policy.pth``, read without unpickling."""
     try:
         with zipfile.ZipFile(path) as zf:
@@ -278,7 +278,7 @@ def slim_sb3(src: str | Path, dest: str | Path, check_observations: int = 1000) 
     src, dest = Path(src), Path(dest)
     info = inspect_sb3(src)
     algo, unused = info["algo"], UNUSED_PARTS[info["algo"]]
-    state = _policy_state(src)
+    state = policy_state(src)
     with zipfile.ZipFile(src) as zf:
         members = zf.namelist()
         entries = {name: zf.read(name) for name in SLIM_ENTRIES if name in members}

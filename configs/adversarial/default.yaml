@@ -1,0 +1,69 @@
+# Adversarial training at the critical moments (robustdrive adversarial-train; defenses/adversarial.py).
+# Each round: train the sparse adversary against the current victim (warm-started), fine-tune the victim
+# in episodes that adversary attacks (consistency term at the attacked states, anchor to the starting
+# policy on clean states), then evaluate it on the held-out seeds against freshly trained attackers.
+rounds: 3
+seed: 0
+pg: pgd
+epsilon: 0.1
+budget: 5
+# The attacker the victim trains against: any causal registered attack with its AttackSettings fields.
+adversary:
+  attack: sparse
+  recipe: strong
+  timesteps: 12000
+warm_start: true
+victim_steps: 16384
+# 70% of the fine-tuning episodes are attacked, 30% clean.
+attack_probability: 0.7
+# A slim checkpoint has no value function / critics: the actor waits this long for them (round 1 only;
+# later rounds continue from the full model). The regulariser works on the actor meanwhile.
+warmup_steps: 4096
+n_envs: 2
+# The fine-tuning's SB3 settings per algorithm (the architecture is the checkpoint's): small steps, as
+# the zoo's own PPO fine-tuning (configs/victims/ppo-dagger.yaml).
+finetune:
+  ppo:
+    n_steps: 1024  # per env: 2,048 samples an update with two env processes
+    batch_size: 256
+    learning_rate: 0.0001
+    n_epochs: 5
+    clip_range: 0.1
+    ent_coef: 0.0
+  sac: &offpolicy
+    learning_rate: 0.0001
+    learning_starts: 256
+    batch_size: 256
+    ent_coef: 0.01
+  td3: *offpolicy
+  fni:
+    <<: *offpolicy
+    ensemble_size: 5
+    model_lr: 0.001
+    model_hidden: 128
+    model_batch_size: 64
+    model_train_freq: 250
+    model_gradient_steps: 250
+    horizon: 3
+    fear_batch_size: 64
+    uncertainty_weight: 0.1
+    beta_init: 1.0
+    beta_lr: 0.0001
+    target_fear: 0.05
+    safe_horizon: 10
+regulariser:
+  consistency_weight: 1.0
+  consistency_on: attacked
+  anchor_weight: 1.0
+  steps: 200
+  batch_size: 256
+  learning_rate: 0.0003
+  every: 512
+evaluation:
+  episodes: 100
+  # Clean driving always comes first; each learned attacker is trained afresh against the round's victim.
+  attacks:
+    - timed
+    - {attack: sparse, recipe: strong, timesteps: 12000}
+    - {attack: unlimited, timesteps: 4096}
+    - {attack: hindsight, episodes: 30}

@@ -1,0 +1,192 @@
+"""Adversarial training: the regulariser's terms, the attacked fine-tuning env, the loop's resume, the CLI."""
+
+from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import torch
+from torch import nn
+
+from defenses.adversarial import LoopConfig, _hardening_env, adversarial_train, attacker_settings
+from defenses.hardening import anchor_loss, batched_pgd, consistency_loss
+from robustdrive.cli import main
+
+BOUNDS = (torch.full((4,), -1.0), torch.full((4,), 1.0))
+ACT_BOUNDS = (torch.full((1,), -1.0), torch.full((1,), 1.0))
+
+
+def _actor(seed: int) -> nn.Module:
+    torch.manual_seed(seed)
+    return nn.Sequential(nn.Linear(4, 32), nn.Tanh(), nn.Linear(32, 1), nn.Tanh())
+
+
+def _states(n: int = 128) -> torch.Tensor:
+    return torch.as_tensor(np.random.default_rng(0).uniform(-0.8, 0.8, size=(n, 4)), dtype=torch.float32)
+
+
+def test_consistency_is_zero_without_a_perturbation() -> None:
+    actor, obs = _actor(0), _states()
+    lures = torch.ones(len(obs), 1)
+    assert float(consistency_loss(actor, obs, lures, 0.0, 10, BOUNDS, ACT_BOUNDS).detach()) == 0.0
+    assert float(consistency_loss(actor, obs, lures, 0.1, 10, BOUNDS, ACT_BOUNDS).detach()) > 0.0
+
+
+def test_pgd_moves_toward_the_lure_inside_the_ball_and_bounds() -> None:
+    actor, obs = _actor(0), _states()
+    lures = torch.ones(len(obs), 1)
+    delta = batched_pgd(actor, obs, lures, 0.1, 10, *BOUNDS)
+    assert float(delta.abs().max()) <= 0.1 + 1e-6
+    assert torch.all(obs + delta <= 1.0 + 1e-6) and torch.all(obs + delta >= -1.0 - 1e-6)
+    with torch.no_grad():
+        assert float(actor(obs + delta).mean()) > float(actor(obs).mean())
+
+
+def test_consistency_steps_pull_the_perturbed_action_back() -> None:
+    actor, obs = _actor(0), _states()
+    lures = torch.ones(len(obs), 1)
+
+    def gap() -> float:  # the action's move under a fresh attack on the current actor
+        delta = batched_pgd(actor, obs, lures, 0.1, 10, *BOUNDS)
+        with torch.no_grad():
+            return float((actor(obs + delta) - actor(obs)).abs().mean())
+
+    before = gap()
+    opt = torch.optim.Adam(actor.parameters(), lr=1e-2)
+    for _ in range(100):
+        opt.zero_grad()
+        consistency_loss(actor, obs, lures, 0.1, 5, BOUNDS, ACT_BOUNDS).backward()
+        opt.step()
+    assert gap() < 0.5 * before
+
+
+def test_the_anchor_brings_the_clean_action_back_to_the_starting_policy() -> None:
+    reference, actor, obs = _actor(0), _actor(1), _states()
+    with torch.no_grad():
+        before = float((actor(obs) - reference(obs)).abs().mean())
+    assert float(anchor_loss(reference, reference, obs, ACT_BOUNDS)) == 0.0
+    opt = torch.optim.Adam(actor.parameters(), lr=1e-2)
+    for _ in range(200):
+        opt.zero_grad()
+        anchor_loss(actor, reference, obs, ACT_BOUNDS).backward()
+        opt.step()
+    with torch.no_grad():
+        after = float((actor(obs) - reference(obs)).abs().mean())
+    assert after < 0.1 * before
+
+
+def _config(**changes: Any) -> LoopConfig:
+    """Two tiny rounds: a 128-step sparse attacker, 256 victim steps, 2 evaluation episodes (timed)."""
+    tiny_ppo = {"n_steps": 64, "batch_size": 64}
+    data: dict[str, Any] = {
+        "rounds": 2, "n_envs": 1, "victim_steps": 256, "warmup_steps": 128,
+        "adversary": {"attack": "sparse", "recipe": "strong", "timesteps": 128, "hyperparams": tiny_ppo},
+        "finetune": {"ppo": {**tiny_ppo, "n_epochs": 1, "learning_rate": 1e-4}},
+        "regulariser": {"steps": 5, "batch_size": 32},
+        "evaluation": {"episodes": 2, "attacks": ["timed"]},
+        **changes,
+    }  # fmt: skip
+    return LoopConfig.from_dict(data)
+
+
+@pytest.mark.parametrize("probability", [1.0, 0.0])
+def test_the_training_victim_sees_perturbations_exactly_at_the_strikes(probability: float) -> None:
+    """What the fine-tuned victim is shown: s + δ at the timed attacker's steps only, never more than Γ."""
+    config = _config(adversary={"attack": "timed"}, budget=3)
+    s = attacker_settings(config, "zoo:ppo", "robustdrive/LeftTurn-v2", 1)
+    env = _hardening_env(s, None, probability)
+    try:
+        attacked_total = 0
+        for seed in (0, 1, 2):
+            shown = [env.reset(seed=seed)[0]]
+            while True:
+                obs, _, terminated, truncated, info = env.step(env.attacker.victim.act(shown[-1]))
+                if terminated or truncated:
+                    break
+                shown.append(obs)
+            record = info["episode_record"]
+            samples = env.take_samples()
+            clean = samples["visited"]
+            assert len(clean) == len(shown) == len(record.trace)
+            attacked = [t.attacked for t in record.trace]
+            assert [not np.array_equal(a, b) for a, b in zip(shown, clean, strict=True)] == attacked
+            assert sum(attacked) == len(samples["strikes"]) <= 3
+            assert np.all(samples["lures"] == 1.0)  # timed lures full throttle
+            attacked_total += sum(attacked)
+        assert (attacked_total > 0) == (probability == 1.0)
+    finally:
+        env.close()
+
+
+def _digests(folder: Path) -> dict[str, str]:
+    return {str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in sorted(folder.rglob("*")) if p.is_file()}  # fmt: skip
+
+
+@pytest.mark.slow  # real SUMO: two tiny rounds, interrupted in round 2, then resumed (~2 min)
+def test_two_rounds_checkpoint_and_an_interrupted_run_resumes_in_round_two(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    config = _config()
+
+    def stop_in_round_two(line: str) -> None:
+        if line.startswith("round 2: hardening"):
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        adversarial_train(config, "zoo:ppo", out, say=stop_in_round_two)
+    assert (out / "round-01" / "metrics.json").is_file() and not (out / "round-02" / "metrics.json").exists()
+    round_one = _digests(out / "round-01")
+    adversary_two = (out / "round-02" / "adversary" / "adversary.zip").read_bytes()
+    said: list[str] = []
+    summary = adversarial_train(config, "zoo:ppo", out, say=said.append)
+    assert _digests(out / "round-01") == round_one
+    assert not any(line.startswith(("round 0:", "round 1:")) for line in said)  # finished rounds are skipped
+    assert not any("training the sparse attacker" in line for line in said)  # round 2's attacker is reused
+    assert (out / "round-02" / "adversary" / "adversary.zip").read_bytes() == adversary_two
+    for k in (1, 2):
+        assert (out / f"round-{k:02d}" / "victim.zip").is_file()
+    assert [row["round"] for row in summary["rounds"]] == [0, 1, 2]
+    assert (out / "rounds.png").is_file() and any((out / "tb").iterdir())
+    # The hardened victim is a checkpoint like any other.
+    assert main(["evaluate", "--victim", summary["hardened"], "--episodes", "1"]) == 0
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--victim", "zoo:nope"], "zoo"),
+        (["--victim", "zoo:ppo", "--rounds", "0"], "rounds must be >= 1"),
+        (["--victim", "zoo:ppo", "--config", "no-such-config"], "no adversarial-training config"),
+    ],
+)
+def test_cli_bad_inputs_are_one_line_errors(
+    argv: list[str], message: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert main(["adversarial-train", *argv, "--out", str(tmp_path / "run")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("robustdrive: error:") and message in err[0]
+
+
+def test_a_config_with_an_unknown_key_is_a_one_line_error(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    path = tmp_path / "broken.yaml"
+    path.write_text("rounds: 2\nregulariser: {consistency: 1.0}\n")
+    assert main(["adversarial-train", "--victim", "zoo:ppo", "--config", str(path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "unknown regulariser keys ['consistency']" in err[0]
+
+
+def test_baseline_configs_change_only_what_they_name() -> None:
+    from defenses.adversarial import load_loop_config
+
+    ours = load_loop_config()
+    consistency_only = load_loop_config("consistency-only")
+    assert consistency_only.adversary["attack"] == "none"
+    assert consistency_only.regulariser == {**ours.regulariser, "consistency_on": "all"}
+    assert consistency_only.finetune == ours.finetune and consistency_only.evaluation == ours.evaluation
+    assert load_loop_config("clean-finetune").regulariser["consistency_weight"] == 0.0
+    assert load_loop_config("noise", rounds=1).rounds == 1
