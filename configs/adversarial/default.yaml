@@ -54,7 +54,7 @@ finetune:
 regulariser:
   consistency_weight: 1.0
   consistency_on: attacked
-  anchor_weight: 1.0
+  anchor_weight: 10.0
   steps: 200
   batch_size: 256
   learning_rate: 0.0003

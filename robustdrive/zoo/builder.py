@@ -11,6 +11,7 @@ import json
 import logging
 from importlib import resources
 from pathlib import Path
+from typing import Any
 
 import yaml
 
@@ -34,6 +35,9 @@ def build(names: list[str] | None, runs_root: Path, dest: Path | None = None) ->
     dest = dest or zoo_dir()
     for name in todo:
         entry = table[name]
+        if "harden" in entry:
+            _build_hardened(name, entry, runs_root, dest)
+            continue
         # A packaged victim config (configs/...), else the algorithm's default one.
         packaged = entry.get("config")
         path = Path(str(resources.files("robustdrive.configs").joinpath(packaged))) if packaged else None
@@ -56,3 +60,30 @@ def build(names: list[str] | None, runs_root: Path, dest: Path | None = None) ->
         atomic_write_text(dest / f"{name}.json", json.dumps(meta, indent=2) + "\n")
         log.info("zoo:%s built; its full training checkpoint stays in %s", name, run / "model.zip")
     return todo
+
+
+def _build_hardened(name: str, entry: dict[str, Any], runs_root: Path, dest: Path) -> None:
+    """A ``harden: BASE`` entry: ``robustdrive adversarial-train`` of ``zoo:BASE`` with the entry's config
+    and seed; the last round's victim ships, with the last round's clean evaluation as its metadata."""
+    from robustdrive import registry
+
+    loop = registry.load(registry.PIPELINES, "adversarial-train")  # the module defenses.adversarial
+    config = loop.load_loop_config(entry.get("config", "default"), seed=entry["seed"])
+    run = runs_root / name
+    summary = loop.adversarial_train(config, f"zoo:{entry['harden']}", run, say=log.info,
+                                     command=f"robustdrive zoo build --only {name}")  # fmt: skip
+    hardened = Path(summary["hardened"])
+    last = json.loads((hardened.parent / "metrics.json").read_text())
+    clean = json.loads((hardened.parent / "eval" / "none" / "metrics.json").read_text())
+    slim_sb3(hardened, dest / f"{name}.zip")
+    meta = {
+        "name": name,
+        "description": entry.get("description", ""),
+        "config": {"algo": entry["algo"], "hardened_from": f"zoo:{entry['harden']}",
+                   "adversarial_training": yaml.safe_load((run / "config.yaml").read_text())},
+        "meta": run_metadata(),
+        "clean": {k: clean[k] for k in ("episodes", "seeds", "scenario", "env", "metrics")},
+        "hardening": {"rounds": summary["rounds"], "worst_attack": last["worst_attack"]},
+    }  # fmt: skip
+    atomic_write_text(dest / f"{name}.json", json.dumps(meta, indent=2) + "\n")
+    log.info("zoo:%s built from zoo:%s; its rounds stay in %s", name, entry["harden"], run)
