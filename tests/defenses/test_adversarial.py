@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import hashlib
+import json
 from pathlib import Path
 from typing import Any
 
@@ -190,3 +191,27 @@ def test_baseline_configs_change_only_what_they_name() -> None:
     assert consistency_only.finetune == ours.finetune and consistency_only.evaluation == ours.evaluation
     assert load_loop_config("clean-finetune").regulariser["consistency_weight"] == 0.0
     assert load_loop_config("noise", rounds=1).rounds == 1
+
+
+@pytest.mark.slow  # real SUMO: one tiny round per off-policy victim kind (~15 s each)
+@pytest.mark.parametrize("victim", ["zoo:sac", "zoo:td3", "zoo:fni"])
+def test_off_policy_victims_harden_through_the_same_loop(victim: str, tmp_path: Path) -> None:
+    off_policy = {"learning_starts": 64, "batch_size": 32}
+    config = _config(
+        rounds=1, adversary={"attack": "timed"}, victim_steps=192, warmup_steps=96,
+        finetune={"sac": off_policy, "td3": off_policy,
+                  "fni": {**off_policy, "model_train_freq": 96, "model_gradient_steps": 10}},
+        regulariser={"steps": 5, "batch_size": 32, "every": 64},
+    )  # fmt: skip
+    summary = adversarial_train(config, victim, tmp_path / "run", say=lambda _: None)
+    cost = json.loads((tmp_path / "run" / "round-01" / "victim" / "harden.json").read_text())
+    assert cost["algo"] == victim.split(":")[1] and cost["regulariser"]["anchor"] > 0.0
+    from robustdrive.victims import load_victim
+
+    hardened, before = load_victim(summary["hardened"]), load_victim(victim)
+    obs = np.zeros(hardened.observation_space.shape, dtype=np.float32)
+    assert hardened.act(obs).shape == before.act(obs).shape
+    from robustdrive.victims.imitation import actor_parameters
+
+    pairs = zip(actor_parameters(hardened.policy), actor_parameters(before.policy), strict=True)
+    assert any(not torch.equal(a, b) for a, b in pairs)  # the actor was fine-tuned
