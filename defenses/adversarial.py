@@ -400,8 +400,34 @@ def _write_summary(out: Path, victim: str, rounds: list[dict[str, Any]]) -> None
         "hardened": str(out / f"round-{rounds[-1]['round']:02d}" / "victim.zip"),
     }
     atomic_write_text(out / "summary.json", json.dumps(summary, indent=2))
+    atomic_write_text(out / "rounds.md", rounds_table(rounds))
     _tensorboard(out / "tb", rows)
     _plot(out / "rounds.png", victim, rounds)
+
+
+def rounds_table(rounds: list[dict[str, Any]]) -> str:
+    """A Markdown table of the rounds: clean SR / CR / AS and each attacker's CR (ANA), 95% intervals."""
+
+    def cell(e: dict[str, float], digits: int = 2) -> str:
+        return f"{e['value']:.{digits}f} [{e['low']:.{digits}f}, {e['high']:.{digits}f}]"
+
+    names = [a for a in rounds[0]["attacks"] if a != "none"]
+    head = ["round", "clean SR", "clean CR", "clean AS (m/s)", *[f"{a} CR (ANA)" for a in names], "worst"]
+    lines = ["| " + " | ".join(head) + " |", "|---" * len(head) + "|"]
+    for m in rounds:
+        c = m["clean"]
+        attacks = [
+            f"{cell(m['attacks'][a]['metrics']['CR'])} ({m['attacks'][a]['metrics']['ANA']['value']:.1f})"
+            if a in m["attacks"] else "–"
+            for a in names
+        ]  # fmt: skip
+        lines.append(f"| {m['round']} | {cell(c['SR'])} | {cell(c['CR'])} | {cell(c['AS'], 1)} | "
+                     + " | ".join(attacks) + f" | {m['worst_attack'] or '–'} |")  # fmt: skip
+    episodes = {a: r["episodes"] for a, r in rounds[0]["attacks"].items()}
+    lines.append("")
+    counts = ", ".join(f"{a} {n}" for a, n in episodes.items())
+    lines.append(f"Episodes a cell: {counts} (held-out evaluation seeds from 0); round 0: before hardening.")
+    return "\n".join(lines) + "\n"
 
 
 def _tensorboard(path: Path, rows: list[dict[str, Any]]) -> None:
