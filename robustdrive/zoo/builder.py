@@ -68,7 +68,9 @@ def _build_hardened(name: str, entry: dict[str, Any], runs_root: Path, dest: Pat
     from robustdrive import registry
 
     loop = registry.load(registry.PIPELINES, "adversarial-train")  # the module defenses.adversarial
-    config = loop.load_loop_config(entry.get("config", "default"), seed=entry["seed"])
+    config = loop.load_loop_config(
+        entry.get("config", "default"), seed=entry["seed"], rounds=entry.get("rounds")
+    )
     run = runs_root / name
     summary = loop.adversarial_train(config, f"zoo:{entry['harden']}", run, say=log.info,
                                      command=f"robustdrive zoo build --only {name}")  # fmt: skip

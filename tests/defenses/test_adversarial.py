@@ -215,3 +215,35 @@ def test_off_policy_victims_harden_through_the_same_loop(victim: str, tmp_path: 
 
     pairs = zip(actor_parameters(hardened.policy), actor_parameters(before.policy), strict=True)
     assert any(not torch.equal(a, b) for a, b in pairs)  # the actor was fine-tuned
+
+
+@pytest.mark.slow  # real SUMO: one tiny round, then the zoo's copy of its victim (~15 s)
+def test_zoo_build_ships_the_last_rounds_victim_with_its_clean_evaluation(tmp_path: Path) -> None:
+    import yaml
+
+    from robustdrive.zoo.builder import _build_hardened
+
+    data = _asdict(_config(adversary={"attack": "timed"}, rounds=1))
+    config = tmp_path / "tiny.yaml"
+    config.write_text(yaml.safe_dump(data))
+    entry = {"algo": "ppo", "harden": "ppo", "config": str(config), "seed": 0, "description": "test"}
+    dest = tmp_path / "zoo"
+    dest.mkdir()
+    _build_hardened("ppo-hardened", entry, tmp_path / "runs", dest)
+    meta = json.loads((dest / "ppo-hardened.json").read_text())
+    run = tmp_path / "runs" / "ppo-hardened"
+    clean = json.loads((run / "round-01" / "eval" / "none" / "metrics.json").read_text())
+    assert meta["clean"]["metrics"] == clean["metrics"] and meta["config"]["hardened_from"] == "zoo:ppo"
+    assert [row["round"] for row in meta["hardening"]["rounds"]] == [0, 1]
+    from robustdrive.victims import load_victim
+
+    shipped, last = load_victim(dest / "ppo-hardened.zip"), load_victim(run / "round-01" / "victim.zip")
+    shape = (64, *shipped.observation_space.shape)
+    obs = np.random.default_rng(0).uniform(0, 1, size=shape).astype(np.float32)
+    assert np.array_equal(shipped.act(obs), last.act(obs))
+
+
+def _asdict(config: LoopConfig) -> dict[str, Any]:
+    import dataclasses
+
+    return dataclasses.asdict(config)
