@@ -449,27 +449,26 @@ def _plot(path: Path, victim: str, rounds: list[dict[str, Any]]) -> None:
     import matplotlib.pyplot as plt
 
     xs = [m["round"] for m in rounds]
-    fig, ax = plt.subplots(figsize=(6, 4))
+    fig, ax = plt.subplots(figsize=(7.5, 4))
+    episodes = {a: r["episodes"] for a, r in rounds[0]["attacks"].items()}
 
     def band(values: list[dict[str, float]], label: str, style: str) -> None:
-        ax.plot(xs, [v["value"] for v in values], style, label=label)
+        ax.plot(xs, [v["value"] for v in values], style, label=label, lw=2)
         ax.fill_between(xs, [v["low"] for v in values], [v["high"] for v in values], alpha=0.15)
 
-    band([m["clean"]["SR"] for m in rounds], "clean SR", "o-")
+    band([m["clean"]["SR"] for m in rounds], f"clean SR ({episodes['none']} ep)", "o-")
     if all(m["worst_attack_cr"] for m in rounds):
         band([m["worst_attack_cr"] for m in rounds], "worst-attack CR", "s-")
     for name in rounds[0]["attacks"]:
         if name != "none" and all(name in m["attacks"] for m in rounds):
-            ax.plot(
-                xs, [m["attacks"][name]["metrics"]["CR"]["value"] for m in rounds], ":", label=f"{name} CR"
-            )
+            ax.plot(xs, [m["attacks"][name]["metrics"]["CR"]["value"] for m in rounds], "^:",
+                    label=f"{name} CR ({episodes[name]} ep)")  # fmt: skip
     ax.set_xlabel("round (0: before hardening)")
-    ax.set_ylabel("rate (95% CI)")
+    ax.set_ylabel("rate (bands: 95% CI)")
     ax.set_ylim(0, 1)
     ax.set_xticks(xs)
-    episodes = rounds[0]["attacks"]["none"]["episodes"]
-    ax.set_title(f"adversarial training of {victim}: {episodes} held-out episodes a point", fontsize=9)
-    ax.legend(fontsize=8)
+    ax.set_title(f"adversarial training of {victim} on held-out episodes", fontsize=10)
+    ax.legend(fontsize=8, loc="center left", bbox_to_anchor=(1.01, 0.5))
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".tmp.png")
