@@ -291,9 +291,12 @@ def cmd_adversarial_train(args: argparse.Namespace) -> int:
         config = loop.LoopConfig.from_dict(
             {**_asdict(config), "adversary": {**config.adversary, "timesteps": args.adversary_steps}}
         )
+    from robustdrive.victims import victim_env
+
+    env = victim_env(args.victim)  # an unknown victim fails here, before anything is printed or written
     name = Path(args.victim.split(":", 1)[-1]).stem
     out = Path(args.out) if args.out else Path("runs/adversarial") / f"{name}__s{config.seed}"
-    print(f"adversarial training of {args.victim}: {config.rounds} rounds, {config.pg} eps "
+    print(f"adversarial training of {args.victim} ({env}): {config.rounds} rounds, {config.pg} eps "
           f"{config.epsilon:g} budget {config.budget}, run folder {out} "
           "(rerun the same command to resume)")  # fmt: skip
     try:
