@@ -302,6 +302,9 @@ def adversarial_train(
     from robustdrive.victims import checkpoint_path
 
     env = victim_env(victim)
+    attacker = str(config.adversary.get("attack", "sparse"))
+    if not make_attack(attacker).causal:  # refused before round 0's evaluation, not after it
+        raise ValueError(f"the loop's attacker must decide causally; {attacker} replays episodes")
     start = checkpoint_path(victim)
     if inspect_sb3(start)["algo"] not in ALGOS:
         raise ValueError(f"{victim} is not a PPO/SAC/TD3/FNI checkpoint")
@@ -341,8 +344,6 @@ def _round(config: LoopConfig, out: Path, env: str, k: int, say: Say) -> dict[st
     t0 = time.perf_counter()
     s = attacker_settings(config, str(victim), env, k)
     attack = make_attack(s.attack)
-    if not attack.causal:
-        raise ValueError(f"the loop's attacker must decide causally; {s.attack} replays episodes")
     adversary = None
     if attack.learns:
         adversary = here / "adversary" / "adversary.zip"

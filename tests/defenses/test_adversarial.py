@@ -161,12 +161,17 @@ def test_two_rounds_checkpoint_and_an_interrupted_run_resumes_in_round_two(tmp_p
         (["--victim", "zoo:nope"], "zoo"),
         (["--victim", "zoo:ppo", "--rounds", "0"], "rounds must be >= 1"),
         (["--victim", "zoo:ppo", "--config", "no-such-config"], "no adversarial-training config"),
+        (["--victim", "zoo:ppo", "--config", "HINDSIGHT"], "must decide causally"),
     ],
 )
 def test_cli_bad_inputs_are_one_line_errors(
     argv: list[str], message: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
+    if "HINDSIGHT" in argv:  # an oracle cannot be the loop's attacker: it replays episodes
+        (tmp_path / "oracle.yaml").write_text("adversary: {attack: hindsight}\n")
+        argv = [str(tmp_path / "oracle.yaml") if a == "HINDSIGHT" else a for a in argv]
     assert main(["adversarial-train", *argv, "--out", str(tmp_path / "run")]) == 2
+    assert not (tmp_path / "run").exists()  # nothing is written before the inputs are checked
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("robustdrive: error:") and message in err[0]
 
