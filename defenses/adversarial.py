@@ -175,7 +175,7 @@ def _config_data(name: str, seen: set[str]) -> dict[str, Any]:
         if "/" in name or name.endswith(".yaml") or not ref.is_file():
             raise FileNotFoundError(
                 f"no adversarial-training config {name!r}: pass a YAML file or a packaged name "
-                "(default, noise, every-step, consistency-only, clean-finetune)"
+                "(default, timed, noise, every-step, consistency-only, clean-finetune)"
             )
         text = ref.read_text()
     try:

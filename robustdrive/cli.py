@@ -548,8 +548,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--victim", required=True, help="checkpoint .zip or zoo:NAME (PPO, SAC, TD3 or FNI)")
     p.add_argument(
         "--config", default=None,
-        help="YAML file or packaged name (configs/adversarial: default, noise, every-step, "
-        "consistency-only, clean-finetune)",
+        help="YAML file or packaged name (configs/adversarial: default, timed, noise, "
+        "every-step, consistency-only, clean-finetune)",
     )  # fmt: skip
     p.add_argument("--rounds", type=int, default=None, help="rounds (default: the config's)")
     p.add_argument("--adversary-steps", type=int, default=None, help="attacker training steps a round")
