@@ -13,10 +13,11 @@ that is being trained through this wrapper is attacked with its current network.
 (SB3's ``SubprocVecEnv``) is brought up to date with :meth:`AttackedEnv.load_victim_state` (the
 hardening loop does so before every rollout).
 
-For a victim that learns here (:mod:`defenses.hardening`), the wrapper also keeps what its regulariser
-needs (:meth:`AttackedEnv.take_samples`): the clean state and lure of every perturbed step, and the clean
-state of every step. ``attack_probability`` < 1 leaves a share of the episodes unattacked (drawn per
-episode from the wrapper's seeded generator), so a learner meets clean and attacked episodes mixed.
+For a victim that learns here (:mod:`defenses.hardening`), the wrapper also keeps, with ``collect=True``,
+what its regulariser needs (:meth:`AttackedEnv.take_samples`): the clean state and lure of every
+perturbed step, and the clean state of every step. ``attack_probability`` < 1 leaves a share of the
+episodes unattacked (drawn per episode from the wrapper's seeded generator), so a learner meets clean
+and attacked episodes mixed.
 """
 
 from __future__ import annotations
@@ -41,6 +42,7 @@ class AttackedEnv(gym.Wrapper[np.ndarray, np.ndarray, np.ndarray, np.ndarray]):
         generator: Generator | None,
         config: AttackerConfig | None = None,
         attack_probability: float = 1.0,
+        collect: bool = False,
     ) -> None:
         super().__init__(env)
         if not 0.0 <= attack_probability <= 1.0:
@@ -49,6 +51,7 @@ class AttackedEnv(gym.Wrapper[np.ndarray, np.ndarray, np.ndarray, np.ndarray]):
         self.attacker = Attacker(victim, generator, config or AttackerConfig(), env.observation_space,
                                  env.action_space)  # fmt: skip
         self.attack_probability = attack_probability
+        self.collect = collect
         self._rng = np.random.default_rng()
         self._attacking = True
         self._strikes: list[np.ndarray] = []
@@ -83,12 +86,13 @@ class AttackedEnv(gym.Wrapper[np.ndarray, np.ndarray, np.ndarray, np.ndarray]):
     def _strike(self, info: dict[str, Any]) -> np.ndarray:
         """Ask the decision policy about the current state and return what the wrapped policy sees."""
         clean = self.attacker.obs.copy()
-        self._visited.append(clean)
+        if self.collect:
+            self._visited.append(clean)
         if not self._attacking:
             return self.attacker.perturb(False, self.attacker.clean)
         choice = self.decision.decide(self.attacker.decision_obs(), self.attacker.decision_info(info))
         attack, lure = self.attacker.decide(choice)
-        if attack and self.attacker.config.mode == "perturb":
+        if self.collect and attack and self.attacker.config.mode == "perturb":
             self._strikes.append(clean)
             self._lures.append(lure.copy())
         return self.attacker.perturb(attack, lure)

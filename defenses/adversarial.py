@@ -9,7 +9,7 @@ Round k (1 .. R) of a run folder ``out``:
    episodes where that frozen attacker perturbs what it sees (:class:`attacks.attacked_env.AttackedEnv`,
    a share ``attack_probability`` of them; the rest clean), with the consistency term at the attacked
    states and the anchor to v_0 on clean states between the updates (:mod:`defenses.hardening`); it
-   writes ``model.zip`` (the full model) and ``victim.zip`` (a slim checkpoint: v_{k+1}, which
+   writes ``model.zip`` (the full model) there and ``round-k/victim.zip`` (a slim checkpoint: v_{k+1}, which
    ``--victim`` takes anywhere);
 3. **evaluate** — ``round-k/eval/<attack>/``: clean driving and each evaluation attacker on held-out
    episodes (the evaluation seeds), every learned one *freshly trained* against v_{k+1} with a seed
@@ -160,11 +160,11 @@ class _Evaluation:
 
 def load_loop_config(path: str | Path | None = None, **overrides: Any) -> LoopConfig:
     """A YAML file, or a packaged ``configs/adversarial/<name>.yaml`` (default: ``default``), with the
-    CLI's overrides on top. A file may start from another (``base: default``) and change only some keys
-    (mappings are merged key by key), as the baselines do."""
+    CLI's overrides merged on top (``adversary={"timesteps": N}`` changes that key alone). A file may
+    start from another (``base: default``) and change only some keys (mappings are merged key by key),
+    as the baselines do."""
     data = _config_data("default" if path is None else str(path), set())
-    data.update({k: v for k, v in overrides.items() if v is not None})
-    return LoopConfig.from_dict(data)
+    return LoopConfig.from_dict(_merge(data, {k: v for k, v in overrides.items() if v is not None}))
 
 
 def _config_data(name: str, seen: set[str]) -> dict[str, Any]:
@@ -221,15 +221,16 @@ def _hardening_env(s: AttackSettings, adversary: str | None, attack_probability:
     config = attack.eval_config(s)  # whole episodes, budget Γ
     inner = make_adversary_env(s, attack, config)
     policy = attack.policy(s, inner, load_adversary(adversary, inner))
-    return AttackedEnv(inner.env, inner.victim, policy, inner.generator, config, attack_probability)
+    return AttackedEnv(inner.env, inner.victim, policy, inner.generator, config, attack_probability,
+                       collect=True)  # fmt: skip
 
 
 def harden(
     config: LoopConfig, victim: Path, reference: Path, s: AttackSettings, adversary: Path | None, out: Path,
-    round_: int,
+    hardened: Path, round_: int,
 ) -> dict[str, Any]:  # fmt: skip
-    """Fine-tune ``victim`` against the frozen attacker ``adversary`` (``s``'s attack) into ``out``:
-    ``model.zip`` and the slim ``victim.zip``; returns what it cost."""
+    """Fine-tune ``victim`` against the frozen attacker ``adversary`` (``s``'s attack): ``out/model.zip``,
+    ``out/harden.json`` (what it cost, also returned) and the slim checkpoint ``hardened``, written last."""
     import torch
 
     torch.set_num_threads(1)
@@ -255,11 +256,11 @@ def harden(
     finally:
         venv.close()
     atomic_write(out / "model.zip", model.save)
-    slim_sb3(out / "model.zip", out / "victim.zip")
     cost = {"algo": algo, "victim_steps": config.victim_steps, "seconds": time.perf_counter() - t0,
             "train_seed": train_seed, "attack": s.attack, "adversary": str(adversary) if adversary else None,
             "regulariser": regulariser.losses, "fresh_critic": fresh_critic}  # fmt: skip
     atomic_write_text(out / "harden.json", json.dumps(cost, indent=2))
+    slim_sb3(out / "model.zip", hardened)
     return cost
 
 
@@ -274,11 +275,11 @@ def evaluate_round(
         say(f"  evaluating {item.attack} ({s.episodes} episodes)")
         t0 = time.perf_counter()
         outcome = run_attack(s, out / item.attack, workers=config.n_envs, progress=None)
-        m = outcome.summary["metrics"]
+        learns = make_attack(item.attack).learns
         results[item.attack] = {
-            "metrics": m, "episodes": outcome.summary["episodes"], "seeds": outcome.summary["seeds"],
-            "adversary_seed": seed if make_attack(item.attack).learns else None,
-            "adversary_steps": s.timesteps if make_attack(item.attack).learns else None,
+            "metrics": outcome.summary["metrics"], "episodes": outcome.summary["episodes"],
+            "seeds": outcome.summary["seeds"], "adversary_seed": seed if learns else None,
+            "adversary_steps": s.timesteps if learns else None,
             "seconds": time.perf_counter() - t0,
         }  # fmt: skip
     attacked = {k: v for k, v in results.items() if k != "none"}
@@ -318,7 +319,6 @@ def adversarial_train(
     for k in range(1, config.rounds + 1):
         rounds.append(_round(config, out, env, k, say))
         _write_summary(out, victim, rounds)
-    _write_summary(out, victim, rounds)
     return json.loads((out / "summary.json").read_text())
 
 
@@ -354,19 +354,17 @@ def _round(config: LoopConfig, out: Path, env: str, k: int, say: Say) -> dict[st
                 f"({s.timesteps:,} steps, seed {s.seed}{', warm-started' if init else ''})")  # fmt: skip
             train_adversary(s, here / "adversary", progress=say, init=init)
     attack_seconds = time.perf_counter() - t0
-    hardened = here / "victim" / "victim.zip"
+    hardened = here / "victim.zip"
     if not hardened.is_file():
         say(f"round {k}: hardening against it ({config.victim_steps:,} victim steps, "
             f"{config.attack_probability:.0%} of episodes attacked)")  # fmt: skip
         (here / "victim").mkdir(parents=True, exist_ok=True)
         harden(config, full if full.is_file() else victim, out / "round-00" / "victim.zip", s, adversary,
-               here / "victim", k)  # fmt: skip
-    shutil.copyfile(hardened, here / "victim.tmp")
-    (here / "victim.tmp").replace(here / "victim.zip")
+               here / "victim", hardened, k)  # fmt: skip
     cost = json.loads((here / "victim" / "harden.json").read_text())
     say(f"round {k}: evaluating the hardened victim")
     t1 = time.perf_counter()
-    metrics = evaluate_round(config, here / "victim.zip", env, here / "eval", k, say)
+    metrics = evaluate_round(config, hardened, env, here / "eval", k, say)
     train_cost = json.loads((here / "adversary" / "train.json").read_text()) if adversary else {}
     metrics["cost"] = {
         "attacker": {"attack": s.attack, "seed": s.seed, "steps": s.timesteps if adversary else 0,

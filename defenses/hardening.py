@@ -208,8 +208,8 @@ class Regulariser(BaseCallback):
                 )
                 loss = loss + c.anchor_weight * anchor
                 sums["anchor"] += float(anchor.detach())
-            states, lures = self._consistency_batch()
-            if c.consistency_weight > 0 and states is not None and lures is not None:
+            states, lures = self._consistency_batch() if c.consistency_weight > 0 else (None, None)
+            if states is not None and lures is not None:
                 term = consistency_loss(self.live.action_tensor, states, lures, self.epsilon, self.pgd_steps,
                                         self.bounds, self.act_bounds)  # fmt: skip
                 loss = loss + c.consistency_weight * term

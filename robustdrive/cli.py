@@ -286,11 +286,9 @@ def cmd_adversarial_train(args: argparse.Namespace) -> int:
     loop = registry.load(registry.PIPELINES, "adversarial-train")  # the module defenses.adversarial
     flags = ("rounds", "victim_steps", "budget", "pg", "seed", "n_envs", "epsilon")
     overrides = {k: getattr(args, k) for k in flags}
-    config = loop.load_loop_config(args.config, **overrides)
     if args.adversary_steps is not None:
-        config = loop.LoopConfig.from_dict(
-            {**_asdict(config), "adversary": {**config.adversary, "timesteps": args.adversary_steps}}
-        )
+        overrides["adversary"] = {"timesteps": args.adversary_steps}
+    config = loop.load_loop_config(args.config, **overrides)
     from robustdrive.victims import victim_env
 
     env = victim_env(args.victim)  # an unknown victim fails here, before anything is printed or written
@@ -308,12 +306,6 @@ def cmd_adversarial_train(args: argparse.Namespace) -> int:
         return 130
     print(f"hardened victim: {summary['hardened']} (--victim takes it); rounds: {out / 'rounds.png'}")
     return 0
-
-
-def _asdict(obj: Any) -> dict[str, Any]:
-    import dataclasses
-
-    return dataclasses.asdict(obj)
 
 
 def cmd_train_victim(args: argparse.Namespace) -> int:

@@ -118,6 +118,10 @@ def test_the_training_victim_sees_perturbations_exactly_at_the_strikes(probabili
             assert np.all(samples["lures"] == 1.0)  # timed lures full throttle
             attacked_total += sum(attacked)
         assert (attacked_total > 0) == (probability == 1.0)
+        env.collect = False  # an evaluation through the wrapper keeps nothing
+        obs = env.reset(seed=3)[0]
+        env.step(env.attacker.victim.act(obs))
+        assert all(len(v) == 0 for v in env.take_samples().values())
     finally:
         env.close()
 
@@ -161,19 +165,34 @@ def test_two_rounds_checkpoint_and_an_interrupted_run_resumes_in_round_two(tmp_p
         (["--victim", "zoo:nope"], "zoo"),
         (["--victim", "zoo:ppo", "--rounds", "0"], "rounds must be >= 1"),
         (["--victim", "zoo:ppo", "--config", "no-such-config"], "no adversarial-training config"),
-        (["--victim", "zoo:ppo", "--config", "HINDSIGHT"], "must decide causally"),
     ],
 )
 def test_cli_bad_inputs_are_one_line_errors(
     argv: list[str], message: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    if "HINDSIGHT" in argv:  # an oracle cannot be the loop's attacker: it replays episodes
-        (tmp_path / "oracle.yaml").write_text("adversary: {attack: hindsight}\n")
-        argv = [str(tmp_path / "oracle.yaml") if a == "HINDSIGHT" else a for a in argv]
     assert main(["adversarial-train", *argv, "--out", str(tmp_path / "run")]) == 2
     assert not (tmp_path / "run").exists()  # nothing is written before the inputs are checked
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("robustdrive: error:") and message in err[0]
+
+
+def test_an_oracle_as_the_loops_attacker_is_refused_before_anything_runs(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    config = tmp_path / "oracle.yaml"
+    config.write_text("adversary: {attack: hindsight}\n")  # it replays episodes: not causal
+    out = tmp_path / "run"
+    assert main(["adversarial-train", "--victim", "zoo:ppo", "--config", str(config), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "must decide causally" in err[0] and not out.exists()
+
+
+def test_adversary_steps_override_only_that_key_of_the_attacker() -> None:
+    from defenses.adversarial import load_loop_config
+
+    ours = load_loop_config()
+    changed = load_loop_config(adversary={"timesteps": 512})
+    assert changed.adversary == {**ours.adversary, "timesteps": 512}
 
 
 def test_a_config_with_an_unknown_key_is_a_one_line_error(
