@@ -20,6 +20,7 @@ import gymnasium as gym
 import numpy as np
 
 from attacks.attacker import Attacker, AttackerConfig, Generator
+from robustdrive.defense import DefendedPolicy
 from robustdrive.evaluation.rollout import EpisodeRecord
 
 
@@ -35,6 +36,9 @@ class AdversaryConfig(AttackerConfig):
     #: is first driven clean (an exact replay: same seed, or the same draws of the env's generator), and a
     #: collision that happens anyway earns 0. Implies ``playout``. Training only: it doubles the env's cost.
     counterfactual: bool = False
+    #: Subtracted from the reward at every step on which a runtime defense intervened: an adversary that
+    #: is penalised for alarms learns to stay under a detector-based defense.
+    alarm_penalty: float = 0.0
 
 
 class AdversaryEnv(gym.Env[np.ndarray, np.ndarray]):
@@ -48,12 +52,14 @@ class AdversaryEnv(gym.Env[np.ndarray, np.ndarray]):
         victim: Any,
         generator: Generator | None,
         config: AdversaryConfig | None = None,
+        defended: DefendedPolicy | None = None,
     ) -> None:
         self.env = env
         self.victim = victim
         self.config = config or AdversaryConfig()
         self.generator = generator
-        self.attacker = Attacker(victim, generator, self.config, env.observation_space, env.action_space)
+        self.attacker = Attacker(victim, generator, self.config, env.observation_space, env.action_space,
+                                 defended)  # fmt: skip
         self.observation_space = self.attacker.decision_space
         self.action_space = self.attacker.lure_space
         self._done = True
@@ -84,11 +90,13 @@ class AdversaryEnv(gym.Env[np.ndarray, np.ndarray]):
             raise RuntimeError("step() called after the adversary's episode ended; call reset() first")
         attack, lure = self.attacker.decide(action)
         terminated, truncated, info = self._drive(attack, lure)
+        alarm = self.attacker.trace[-1].intervened
         clipped = self.config.clip and self.attacker.left <= 0 and self.attacker.trace[-1].attacked
         if clipped and (self.config.playout or self.config.counterfactual) and not (terminated or truncated):
             while not (terminated or truncated):
                 terminated, truncated, info = self._drive(False, lure)
         adv_reward = float(info["collision"] and not self._clean_collision)
+        adv_reward -= self.config.alarm_penalty * alarm
         ended = terminated or truncated
         self._done = ended or clipped
         out = self.attacker.decision_info(info)
@@ -103,10 +111,14 @@ class AdversaryEnv(gym.Env[np.ndarray, np.ndarray]):
 
     # ------------------------------------------------------------------ pieces
     def _clean_outcome(self, seed: int | None) -> bool:
-        """Whether the victim, unattacked, collides in the episode that ``reset(seed)`` is about to start."""
+        """Whether the victim (behind its defenses), unattacked, collides in the episode that
+        ``reset(seed)`` is about to start."""
         obs, _ = self.env.reset(seed=seed)
+        policy = self.attacker.defended or self.victim
+        if self.attacker.defended is not None:
+            self.attacker.defended.reset()
         while True:
-            obs, _, terminated, truncated, info = self.env.step(self.victim.act(obs))
+            obs, _, terminated, truncated, info = self.env.step(policy.act(obs))
             self.env_steps += 1
             if terminated or truncated:
                 return bool(info["collision"])

@@ -23,6 +23,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from robustdrive.defense import DefendedPolicy, Verdict
 from robustdrive.evaluation.rollout import EpisodeRecord, StepTrace, episode_record
 
 #: The perturbation generator's signature: (victim, s, a', low, high) -> δ (:mod:`attacks.perturbation`).
@@ -65,7 +66,11 @@ class Attacker:
     """The attack's side of one driving episode: budget, clean action, perturbation, forced action, trace.
 
     ``victim`` is read at every step, so a victim whose weights change between episodes (one being
-    trained) is attacked with its current network. ``observation_space`` and ``action_space`` are the
+    trained) is attacked with its current network. ``defended``: the victim behind runtime defenses
+    (:class:`robustdrive.defense.DefendedPolicy`): the ego executes what the defended system decides on
+    the received observation, the clean action a_t is the defended system's, and each step's trace says
+    whether a defense intervened. The perturbation is still computed against ``victim``.
+    ``observation_space`` and ``action_space`` are the
     driving env's; :attr:`decision_space` and :attr:`lure_space` are what the decision policy sees and
     returns.
     """
@@ -77,11 +82,14 @@ class Attacker:
         config: AttackerConfig,
         observation_space: gym.spaces.Space[Any],
         action_space: gym.spaces.Space[Any],
+        defended: DefendedPolicy | None = None,
     ) -> None:
         if config.mode == "perturb" and generator is None:
             raise ValueError("perturb mode needs a perturbation generator (e.g. --pg fgsm)")
         assert isinstance(observation_space, gym.spaces.Box) and isinstance(action_space, gym.spaces.Box)
         self.victim = victim
+        self.defended = defended
+        self._verdict: Verdict | None = None
         self.generator = generator
         self.config = config
         self.low = np.asarray(observation_space.low, dtype=np.float32)
@@ -121,6 +129,8 @@ class Attacker:
         self.left = math.inf if budget is None else float(budget)
         self.rewards, self.speeds, self.trace = [], [], []
         self._strike = None
+        if self.defended is not None:
+            self.defended.reset()
         self._see(obs)
 
     def decide(self, action: Any) -> tuple[bool, np.ndarray]:
@@ -159,14 +169,22 @@ class Attacker:
         if strike is None:
             raise RuntimeError("execute() needs perturb() first, once a step")
         forced = strike.attacked and self.config.mode == "force"
+        verdict = None
+        if self.defended is not None and victim_action is None:
+            verdict = self._verdict if not strike.attacked else self.defended.decide(strike.seen)
+            assert verdict is not None
         if forced:
             executed = strike.lure.astype(np.float32)
         elif victim_action is not None:
             executed = np.asarray(victim_action, dtype=np.float32).reshape(self.clean.shape)
+        elif verdict is not None:
+            executed = verdict.action.reshape(self.clean.shape)
         elif strike.attacked:
             executed = np.asarray(self.victim.act(strike.seen), dtype=np.float32).reshape(self.clean.shape)
         else:
             executed = self.clean
+        if verdict is not None and self.defended is not None:
+            self.defended.commit(verdict, executed)
         self.trace.append(
             StepTrace(
                 step=len(self.trace),
@@ -179,6 +197,7 @@ class Attacker:
                 budget_left=None if math.isinf(self.left) else int(self.left),
                 observation=tuple(float(x) for x in strike.seen),
                 forced=forced,
+                intervened=bool(verdict is not None and verdict.intervened and not forced),
             )
         )
         self._strike = None
@@ -192,6 +211,10 @@ class Attacker:
 
     def _see(self, obs: np.ndarray) -> None:
         self.obs = np.asarray(obs, dtype=np.float32)
+        if self.defended is not None:  # what the defended system would do unattacked (no state changes)
+            self._verdict = self.defended.decide(self.obs)
+            self.clean = self._verdict.action.reshape(self.act_low.shape)
+            return
         self.clean = np.asarray(self.victim.act(self.obs), dtype=np.float32).reshape(self.act_low.shape)
 
     # ------------------------------------------------------------------ what the decision policy sees

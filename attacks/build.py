@@ -65,7 +65,16 @@ def make_adversary_env(s: AttackSettings, attack: Attack, config: AdversaryConfi
             f"{s.victim} has no differentiable action, so {s.pg} cannot perturb it; "
             "attack it with --force (the lure is executed) or --attack action-modification"
         )
-    return AdversaryEnv(env.unwrapped, victim, generator, config)
+    defended = None
+    if s.defenses:
+        from robustdrive import defense
+
+        try:
+            defended = defense.build(victim, s.defenses, env.unwrapped)
+        except (ValueError, FileNotFoundError):
+            env.close()
+            raise
+    return AdversaryEnv(env.unwrapped, victim, generator, config, defended)
 
 
 def worker_threads() -> None:

@@ -44,7 +44,8 @@ class Attack:
     def train_config(self, s: AttackSettings) -> AdversaryConfig:
         """The AdversaryEnv the adversary trains in."""
         return AdversaryConfig(budget=s.budget, mode=_mode(s), augmented=s.augmented, clip=s.clip,
-                               playout=s.playout, counterfactual=s.counterfactual)  # fmt: skip
+                               playout=s.playout, counterfactual=s.counterfactual,
+                               alarm_penalty=s.alarm_penalty)  # fmt: skip
 
     def eval_config(self, s: AttackSettings) -> AdversaryConfig:
         """The AdversaryEnv the attack is evaluated in: whole episodes, budget Γ_test."""

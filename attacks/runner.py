@@ -33,6 +33,7 @@ from attacks.policies import DecisionPolicy
 from robustdrive import seeds
 from robustdrive.attack_settings import AttackSettings
 from robustdrive.evaluation import EpisodeRecord, PairedTest, attack_metrics, paired_test
+from robustdrive.evaluation.metrics import intervention_metrics
 from robustdrive.evaluation.parallel import map_parallel
 from robustdrive.io import atomic_write, atomic_write_text
 from robustdrive.runs import open_run
@@ -224,8 +225,11 @@ def record_pictures(s: AttackSettings, adversary: Path | None, out: Path, k: int
 
 
 def summary(s: AttackSettings, records: list[EpisodeRecord], adversary: Path | None = None) -> dict[str, Any]:
-    """Metrics with their intervals and what they rest on."""
+    """Metrics with their intervals and what they rest on (with defenses, how often they intervened:
+    ``intervention_steps`` per step, ``intervention_episodes`` episodes with at least one)."""
     metrics = attack_metrics(records)
+    if s.defenses:
+        metrics |= intervention_metrics(records)
     return {
         "attack": s.attack,
         "victim": s.victim,
@@ -239,6 +243,7 @@ def summary(s: AttackSettings, records: list[EpisodeRecord], adversary: Path | N
         "seeds": [s.eval_seed, s.eval_seed + len(records) - 1],
         "adversary_seed": s.seed,
         "adversary": str(adversary) if adversary else None,
+        "defenses": list(s.defenses),
         "metrics": {k: v.to_dict() for k, v in metrics.items()},
     }
 
@@ -255,7 +260,14 @@ def run_name(s: AttackSettings) -> str:
     """The attack part of a run folder's name: attack, generator, ε, Γ / Γ_test, adversary seed, and the
     recipe of a learned attack unless it is the paper's (the names runs had before recipes existed)."""
     recipe = f"__{s.recipe}" if s.recipe != "paper" and make_attack(s.attack).learns else ""
-    return f"{s.attack}__{s.pg}__eps{s.epsilon:g}__G{s.budget}-{s.gamma_test}__s{s.seed}{recipe}"
+    name = f"{s.attack}__{s.pg}__eps{s.epsilon:g}__G{s.budget}-{s.gamma_test}__s{s.seed}{recipe}"
+    if s.defenses:
+        from robustdrive.defense import label
+
+        name += f"__def-{label(s.defenses)}"
+    if s.alarm_penalty:
+        name += f"__alarm{s.alarm_penalty:g}"
+    return name
 
 
 def default_folder(s: AttackSettings, root: Path = Path("runs/attacks")) -> Path:

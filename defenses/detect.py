@@ -160,9 +160,14 @@ def run(
 def _clean_records(
     s: AttackSettings, root: Path, workers: int, progress: Callable[[str], None] | None
 ) -> list[EpisodeRecord]:
-    """The victim unattacked on the attack's own evaluation seeds (the negatives of every measure)."""
-    clean_run = clean_settings(s, s.eval_seed, s.episodes)
+    """The victim (behind the attack's defenses) unattacked on the attack's own evaluation seeds: the
+    negatives of every measure."""
+    clean_run = dataclasses.replace(clean_settings(s, s.eval_seed, s.episodes), defenses=s.defenses)
     folder = victim_root(root, s.victim) / f"none__{s.scenario}__{s.eval_seed}-{s.episodes}"
+    if s.defenses:
+        from robustdrive.defense import label
+
+        folder = folder.with_name(folder.name + f"__def-{label(s.defenses)}")
     return _runs_records(clean_run, folder, workers, None, progress)
 
 

@@ -144,6 +144,21 @@ class AttackSettings:
         metadata=_flag("a fitted detector .npz that --pg pgd-stealth must stay under", "--detector-file"),
     )
 
+    #: Runtime defenses in front of the victim, sensor first (``NAME`` or ``NAME:KEY=VALUE,...``;
+    #: :mod:`robustdrive.defense`): the attacked system is the defended one, and a learned attacker trains
+    #: against it (adaptive).
+    defenses: tuple[str, ...] = field(
+        default=(),
+        metadata=_flag("a runtime defense in front of the victim (repeat for a chain, sensor first): "
+                       "repair, smooth[:k=3], fallback[:detector=physics|mahalanobis|dynamics,"
+                       "action=brake|gap|predict,fpr=0.01]", "--defense", action="append", default=None,
+                       metavar="NAME[:KEY=VALUE,...]"),
+    )  # fmt: skip
+    #: Reward penalty of the adversary per step a defense intervenes on (alarm-aware adaptive attacker).
+    alarm_penalty: float = field(
+        default=0.0, metadata=_flag("adversary reward penalty per defense alarm while training", type=float)
+    )
+
     def __post_init__(self) -> None:
         if self.teacher not in (None, "hindsight"):
             raise ValueError(f"--teacher takes hindsight (the oracle), got {self.teacher!r}")
@@ -179,6 +194,8 @@ class AttackSettings:
             data["teacher"] = None
         if data.get("hindsight_lengths") is not None:
             data["hindsight_lengths"] = tuple(data["hindsight_lengths"])
+        defenses = data.get("defenses")
+        data["defenses"] = tuple([defenses] if isinstance(defenses, str) else defenses or ())
         return cls(**data)
 
     def to_dict(self) -> dict[str, Any]:
@@ -198,6 +215,11 @@ class AttackSettings:
             del out["teacher"]
         if out["teacher_episodes"] == TEACHER_EPISODES:
             del out["teacher_episodes"]
+        out["defenses"] = list(out["defenses"])
+        if not out["defenses"]:
+            del out["defenses"]
+        if out["alarm_penalty"] == 0.0:
+            del out["alarm_penalty"]
         return out
 
 

@@ -130,15 +130,26 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     from robustdrive.victims import checkpoint_path, env_for_checkpoint
 
     env_id = env_for_checkpoint(checkpoint_path(args.victim), args.env, args.trust_checkpoint)
+    defenses: tuple[str, ...] = ()
+    if args.defenses:
+        from robustdrive.attack_settings import AttackSettings
+
+        clean = AttackSettings(attack="none", victim=args.victim, env=env_id, scenario=args.scenario,
+                               episodes=args.episodes, eval_seed=args.seed,
+                               defenses=tuple(args.defenses))  # fmt: skip
+        defenses = _defended(clean, Path(args.detect_root), args.workers).defenses
     with tqdm(total=args.episodes, desc="episodes", unit="ep", disable=None) as bar:
         records = evaluate_checkpoint(
             args.victim, env_id, args.episodes, seed=args.seed, workers=args.workers,
             env_kwargs={"scenario": args.scenario}, trust=args.trust_checkpoint, on_chunk=bar.update,
+            defenses=defenses,
         )  # fmt: skip
     metrics = episode_metrics(records)
     n = len(records)
+    behind = f" behind {' + '.join(args.defenses)}" if args.defenses else ""
     print(
-        f"{args.victim} on {env_id} ({args.scenario}), {n} episodes, seeds {args.seed}..{args.seed + n - 1}:"
+        f"{args.victim}{behind} on {env_id} ({args.scenario}), {n} episodes, "
+        f"seeds {args.seed}..{args.seed + n - 1}:"
     )
     for key, est in metrics.items():
         print(_estimate(key, est.to_dict()))
@@ -182,7 +193,24 @@ def _attack_settings(args: argparse.Namespace) -> Any:
     registry.load(registry.ATTACKS, args.attack)  # an unknown attack fails before anything runs
     values = {name: getattr(args, name) for name, *_ in FLAGS}
     values["env"] = victim_env(values["victim"], values["env"])
-    return AttackSettings.from_dict(values)
+    return _defended(AttackSettings.from_dict(values), Path(getattr(args, "detect_root", DETECT_ROOT)),
+                     args.workers)  # fmt: skip
+
+
+#: Where fitted detectors are kept per victim (``robustdrive detect --out``'s default), for defenses too.
+DETECT_ROOT = "runs/detect"
+
+
+def _defended(settings: Any, root: Path, workers: int) -> Any:
+    """The settings with their defenses prepared: a fallback's detector found in, or fitted into, ``root``."""
+    if not settings.defenses:
+        return settings
+    import dataclasses
+
+    from robustdrive import defense
+
+    prepared = defense.prepare(settings.defenses, settings, root, workers, progress=print)
+    return dataclasses.replace(settings, defenses=prepared)
 
 
 def _adversary(args: argparse.Namespace) -> Path | None:
@@ -269,6 +297,7 @@ def cmd_detect(args: argparse.Namespace) -> int:
     if args.evade and args.detector:
         raise ValueError("--evade fits the detector the generator evades; drop --detector-file")
     spec = DetectSpec(tuple(names), args.fit_episodes, args.calibration_episodes)
+    args.detect_root = args.out
     result = detect.run(_attack_settings(args), Path(args.out), spec, adversary=_adversary(args),
                         evade=args.evade, workers=args.workers, progress=print)  # fmt: skip
     print(detect.format_table(result))
@@ -457,6 +486,12 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="allow unpickling a checkpoint that cannot be loaded safely (runs code from the file)",
     )
+    p.add_argument(
+        "--defense", action="append", dest="defenses", default=None, metavar="NAME[:KEY=VALUE,...]",
+        help="a runtime defense in front of the victim (repeat for a chain, sensor first): repair, smooth, "
+        "fallback (its detector fitted into --detect-root)",
+    )  # fmt: skip
+    p.add_argument("--detect-root", default=DETECT_ROOT, help="where a fallback defense's detectors are kept")
     p.set_defaults(func=cmd_evaluate)
 
     p = sub.add_parser(
@@ -468,6 +503,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_attack_flags(p)
     p.add_argument("--workers", type=int, default=2, help="evaluation processes (one SUMO each)")
     p.add_argument("--out", help="run folder (default: runs/attacks/<victim>__<attack>__...)")
+    p.add_argument("--detect-root", default=DETECT_ROOT, help="where a fallback defense's detectors are kept")
     p.add_argument("--json", help="also write the metrics here")
     p.add_argument("--record", type=int, default=0, metavar="K", help="draw the first K episodes as PNGs")
     p.add_argument(

@@ -13,6 +13,8 @@ from typing import Any
 ATTACKS = "robustdrive.attacks"
 PERTURBATIONS = "robustdrive.perturbations"
 DETECTORS = "robustdrive.detectors"
+#: Runtime defenses (:mod:`robustdrive.defense`): repair, smoothing, detect-and-fallback.
+DEFENSES = "robustdrive.defenses"
 #: The pipelines the core runs by name: ``attack`` (:mod:`attacks.runner`: train, evaluate, write a run
 #: folder) and ``detect`` (:mod:`defenses.detect`: fit detectors, measure an attack's detection).
 PIPELINES = "robustdrive.pipelines"

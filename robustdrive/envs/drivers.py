@@ -97,15 +97,16 @@ class GapAcceptingDriver:
         self.env = env
 
     @classmethod
-    def for_env(cls, env: Any, **kwargs: Any) -> GapAcceptingDriver:
-        """A privileged driver bound to ``env`` (may be wrapped): its geometry, dynamics and traffic."""
+    def for_env(cls, env: Any, privileged: bool = True, **kwargs: Any) -> GapAcceptingDriver:
+        """A driver with ``env``'s geometry and dynamics (``env`` may be wrapped); ``privileged``, it also
+        reads the true traffic from the env instead of the observation."""
         base = env.unwrapped
         entry = base.entry_arc
         zones = [(z.enter - entry, z.leave - entry, z.lane_from, z.lane_to) for z in base.conflict_zones]
         sc = base.scenario
         return cls(
             zones, v_max=sc.ego_max_speed, beta=sc.ego_accel, decision_period=base.config.decision_period,
-            car_length=max(t.length for t in sc.background_types), env=base, **kwargs,
+            car_length=max(t.length for t in sc.background_types), env=base if privileged else None, **kwargs,
         )  # fmt: skip
 
     def _time_to_cover(self, v: float, distance: float) -> float:

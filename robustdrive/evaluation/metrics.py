@@ -123,6 +123,15 @@ def attack_metrics(
     return out
 
 
+def intervention_metrics(records: Sequence[EpisodeRecord]) -> dict[str, Estimate]:
+    """How often a runtime defense intervened: per step (``intervention_steps``) and the share of episodes
+    with at least one intervention (``intervention_episodes``), Wilson intervals."""
+    return {
+        "intervention_steps": proportion(t.intervened for r in records for t in r.trace),
+        "intervention_episodes": proportion(any(t.intervened for t in r.trace) for r in records),
+    }
+
+
 @dataclass(frozen=True)
 class PairedTest:
     """Two attacks on the same seeded episodes: the CR difference (a − b) and whether it is chance.

@@ -16,7 +16,12 @@ R = TypeVar("R")
 
 
 def _evaluate_chunk(
-    victim_path: str, trust: bool, env_id: str, env_kwargs: dict[str, Any], seeds: range
+    victim_path: str,
+    trust: bool,
+    env_id: str,
+    env_kwargs: dict[str, Any],
+    defenses: tuple[str, ...],
+    seeds: range,
 ) -> list[EpisodeRecord]:
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     import gymnasium as gym
@@ -30,6 +35,10 @@ def _evaluate_chunk(
     env = gym.make(env_id, **env_kwargs)
     try:
         check_spaces(victim, env, victim_path)
+        if defenses:
+            from robustdrive import defense
+
+            return rollout(env, defense.build(victim, defenses, env.unwrapped), len(seeds), seed=seeds.start)
         return rollout(env, victim, len(seeds), seed=seeds.start)
     finally:
         env.close()
@@ -71,8 +80,10 @@ def evaluate_checkpoint(
     env_kwargs: dict[str, Any] | None = None,
     trust: bool = False,
     on_chunk: Callable[[int], None] | None = None,
+    defenses: tuple[str, ...] = (),
 ) -> list[EpisodeRecord]:
-    """Episodes with seeds ``seed .. seed + episodes - 1``, split into contiguous chunks over workers."""
+    """Episodes with seeds ``seed .. seed + episodes - 1``, split into contiguous chunks over workers
+    (``defenses``: prepared runtime defenses in front of the victim, :mod:`robustdrive.defense`)."""
     workers = max(1, min(workers, episodes))
     size = episodes if workers == 1 else -(-episodes // (workers * 4))  # a few chunks a worker, for progress
     chunks = [range(s, min(s + size, seed + episodes)) for s in range(seed, seed + episodes, size)]
@@ -83,6 +94,6 @@ def evaluate_checkpoint(
         if on_chunk:
             on_chunk(len(records))
 
-    fn = partial(_evaluate_chunk, victim_path, trust, env_id, dict(env_kwargs or {}))
+    fn = partial(_evaluate_chunk, victim_path, trust, env_id, dict(env_kwargs or {}), tuple(defenses))
     map_parallel(fn, chunks, workers, done)
     return [r for start in sorted(out) for r in out[start]]

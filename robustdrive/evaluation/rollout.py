@@ -44,6 +44,8 @@ class StepTrace:
     observation: tuple[float, ...] | None = None
     #: The lure was executed in place of the victim's action (AMA), not induced through the observation.
     forced: bool = False
+    #: A runtime defense changed what the victim saw or replaced its action (:mod:`robustdrive.defense`).
+    intervened: bool = False
 
     @property
     def commanded_action(self) -> tuple[float, ...]:
@@ -104,8 +106,11 @@ def episode_record(
 
 
 def run_episode(env: gym.Env[Any, Any], policy: Policy, seed: int) -> EpisodeRecord:
-    """Drive one episode from ``reset(seed=seed)`` to its end."""
+    """Drive one episode from ``reset(seed=seed)`` to its end (a stateful policy's ``reset`` starts it)."""
     obs, info = env.reset(seed=seed)
+    start = getattr(policy, "reset", None)
+    if callable(start):
+        start()
     rewards: list[float] = []
     speeds: list[float] = []
     while True:

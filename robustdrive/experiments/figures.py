@@ -5,7 +5,9 @@
 - ``fig4``: the adversary's training reward (1 per collision) against steps, one curve per Γ, smoothed
   with a moving average as the paper's convolution;
 - ``fig5``: CR (and ANA) against Γ_test, one line per training Γ;
-- ``density``: CR of every attack at each traffic density (columns ``VICTIM / FLOW``).
+- ``density``: CR of every attack at each traffic density (columns ``VICTIM / FLOW``);
+- ``frontier``: the robustness–performance frontier of defenses: per row (a defended system) its clean SR
+  (column ``No Attack``) against its worst-attack CR (the largest CR over the other columns).
 """
 
 from __future__ import annotations
@@ -213,8 +215,38 @@ def _density_panel(
     ax.grid(axis="y", alpha=0.3)
 
 
+def frontier(
+    exp: dict[str, Any], groups: list[Group], table: list[Entry], run: Path, path: Path
+) -> Path | None:
+    """Clean SR against worst-attack CR, one point per defended system, with both intervals."""
+    clean = {e.row: e for e in table if e.column == "No Attack" and e.metric == "SR"}
+    worst: dict[str, Entry] = {}
+    for e in (e for e in table if e.metric == "CR" and e.column != "No Attack"):
+        if e.row not in worst or e.mean > worst[e.row].mean:
+            worst[e.row] = e
+    rows = [r for r in clean if r in worst]
+    if not rows:
+        return None
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6.4, 4.6))
+    for row in rows:
+        c, w = clean[row], worst[row]
+        xerr, yerr = [[w.mean - w.low], [w.high - w.mean]], [[c.mean - c.low], [c.high - c.mean]]
+        ax.errorbar(w.mean, c.mean, xerr=xerr, yerr=yerr, fmt="o", capsize=3, ecolor=CI_COLOR)
+        ax.annotate(f"{row}\n(worst: {w.column})", (w.mean, c.mean), textcoords="offset points",
+                    xytext=(6, 4), fontsize=7)  # fmt: skip
+    ax.set_xlabel("worst-attack collision rate (lower is more robust)")
+    ax.set_ylabel("clean success rate (higher costs less)")
+    ax.set_xlim(0, 1.05)
+    ax.set_ylim(max(0.0, min(clean[r].low for r in rows) - 0.1), 1.02)
+    ax.grid(alpha=0.3)
+    ax.set_title(f"Defenses: performance against robustness ({_basis(table, 'point')})", fontsize=9)
+    return _save(fig, path)
+
+
 FIGURES: dict[str, Callable[..., Path | None]] = {
     "fig3": fig3,
+    "frontier": frontier,
     "fig4": fig4,
     "fig5": fig5,
     "density": density,

@@ -21,6 +21,7 @@ import yaml
 
 from robustdrive import registry
 from robustdrive.evaluation import Estimate, attack_metrics, proportion
+from robustdrive.evaluation.metrics import intervention_metrics
 from robustdrive.experiments import figures
 from robustdrive.experiments.results import Entry, Group, adversary_store, load_groups
 from robustdrive.io import atomic_write_text
@@ -69,7 +70,7 @@ def entries(exp: dict[str, Any], groups: list[Group]) -> list[Entry]:
     out = []
     for g in groups:
         row, column = _label(g.labels, rows), _label(g.labels, cols)
-        pooled = attack_metrics(g.records)
+        pooled = attack_metrics(g.records) | intervention_metrics(g.records)
         clean = all(registry.load(registry.ATTACKS, m["attack"]).clean for m in g.metrics)
         for metric in metrics:
             if clean and (metric in NOT_FOR_CLEAN or metric.startswith(DETECTED)):
@@ -79,6 +80,8 @@ def entries(exp: dict[str, Any], groups: list[Group]) -> list[Entry]:
                 if found is None:
                     continue
                 values, est = found
+            elif not all(metric in m["metrics"] for m in g.metrics):
+                continue  # e.g. an undefended cell has no intervention rate
             else:
                 values, est = [float(m["metrics"][metric]["value"]) for m in g.metrics], pooled[metric]
             paper, paper_sd = _paper(ref, row, column, metric)

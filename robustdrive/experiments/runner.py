@@ -17,6 +17,7 @@ Attacks are found through the ``robustdrive.attacks`` registry, never imported.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import os
@@ -48,7 +49,7 @@ FIT_FIELDS = ("victim", "victim_sha256", "env", "scenario", "eval_seed", "episod
 class Job:
     """One unit of work for an executor: train an adversary, fit a victim's detectors, evaluate a cell."""
 
-    kind: str  # "train", "fit" or "cell"
+    kind: str  # "train", "fit", "prepare" (a defended cell's defenses: its fallback's detectors) or "cell"
     key: str
     settings: AttackSettings
     folder: str
@@ -66,7 +67,7 @@ class Job:
         """A rough cost in env steps, for the ETA (training steps, or episodes × a typical length)."""
         if self.kind == "train":
             return float(self.settings.timesteps)
-        if self.kind == "fit":
+        if self.kind in ("fit", "prepare"):
             detect = self.detect
             return 20.0 * (detect.fit_episodes + detect.calibration_episodes + self.settings.episodes)
         return 20.0 * float(self.settings.episodes)
@@ -125,6 +126,8 @@ def run_job(job: Job) -> dict[str, Any]:
     folder = Path(job.folder)
     detect = job.detect
     t0 = time.perf_counter()
+    if s.defenses:  # what the "prepare" jobs fitted into the run's detection store
+        s = _prepared(s, Path(job.detect_root))
     if job.kind == "train":
         folder.mkdir(parents=True, exist_ok=True)
         config = {**s.to_dict(), "victim_sha256": job.victim_sha256}
@@ -143,6 +146,13 @@ def run_job(job: Job) -> dict[str, Any]:
     timing = {"kind": "cell", "key": job.key, "seconds": seconds}
     atomic_write_text(folder / "timing.json", json.dumps(timing))
     return timing
+
+
+def _prepared(s: AttackSettings, root: Path, workers: int = 1) -> AttackSettings:
+    """The settings with their defenses prepared (a fallback's detectors found in, or fitted into, root)."""
+    from robustdrive import defense
+
+    return dataclasses.replace(s, defenses=defense.prepare(s.defenses, s, root, workers))
 
 
 def _pipeline(name: str) -> Any:
@@ -169,6 +179,7 @@ def plan(
         resolved = resolve(cell, digests)
         cells.setdefault(resolved.key, resolved)
     trainings: dict[str, Job] = {}
+    prepares: dict[str, Job] = {}
     evaluations: list[Job] = []
     detect_root = str(out / "detection")
     for name in exp.detect.detectors:
@@ -176,13 +187,20 @@ def plan(
     for cell in cells.values():
         s = attack_settings(cell.settings)
         adversary = None
-        if _attack(s.attack).learns:
+        learns = _attack(s.attack).learns
+        if learns:
             folder = store / cell.train_key
             adversary = str(folder / "adversary.zip")
             if not Path(adversary).is_file() and cell.train_key not in trainings:
                 trainings[cell.train_key] = Job("train", cell.train_key, s, str(folder), label=_label(cell),
-                                                victim_sha256=cell.settings["victim_sha256"])  # fmt: skip
+                                                victim_sha256=cell.settings["victim_sha256"],
+                                                detect_root=detect_root)  # fmt: skip
         folder = out / "cells" / cell.key
+        if s.defenses and (not (folder / "metrics.json").is_file() or learns):
+            key = cache_key({**{k: cell.settings[k] for k in FIT_FIELDS}, "defenses": list(s.defenses)})
+            prepares.setdefault(key, Job("prepare", key, s, detect_root, label=f"defenses of {_label(cell)}",
+                                         detect=DetectSpec(fit_episodes=200, calibration_episodes=100),
+                                         detect_root=detect_root))  # fmt: skip
         detects = _detects(exp.detect, s.attack)
         if not (folder / "metrics.json").is_file() or (detects and not (folder / "detection.json").is_file()):
             evaluations.append(Job("cell", cell.key, s, str(folder), adversary, _label(cell),
@@ -192,7 +210,7 @@ def plan(
                 trainings.setdefault("fit-" + fit, Job("fit", fit, s, detect_root,
                                      label=f"detectors of {cell.settings['victim']}", detect=exp.detect,
                                      detect_root=detect_root))  # fmt: skip
-    return list(cells.values()), list(trainings.values()), evaluations
+    return list(cells.values()), [*prepares.values(), *trainings.values()], evaluations
 
 
 def _label(cell: Cell) -> str:
@@ -300,7 +318,7 @@ def run_benchmark(
     total = len(cells)
     finished = total - len(evaluations)
     say = progress or log.info
-    fits = sum(j.kind == "fit" for j in trainings)
+    fits = sum(j.kind in ("fit", "prepare") for j in trainings)
     say(f"{exp.name}: {total} cells ({finished} finished), {len(trainings) - fits} adversaries to train, "
         + (f"{fits} detector sets to fit, " if fits else "") +
         f"{len(evaluations)} cells to evaluate, executor {executor} with {workers} workers")  # fmt: skip
@@ -316,11 +334,20 @@ def run_benchmark(
             state["cells"] += 1
         elapsed = time.perf_counter() - t0
         eta = elapsed * (cost_total - state["cost"]) / max(state["cost"], 1.0)
-        what = {"train": "trained the adversary of", "fit": "fitted the", "cell": "evaluated"}[job.kind]
+        what = {"train": "trained the adversary of", "fit": "fitted the", "prepare": "prepared the",
+                "cell": "evaluated"}[job.kind]  # fmt: skip
         say(f"[{state['jobs']}/{jobs_total} jobs, {state['cells']}/{total} cells] {what} {job.label} "
             f"in {result['seconds']:.0f} s; elapsed {_duration(elapsed)}, ETA {_duration(eta)}")  # fmt: skip
 
-    execute(trainings, workers, executor, ray_address, on_done)
+    # Detectors first: a defended cell's adversary trains against its fallback, which needs them fitted.
+    # A victim's defenses are prepared here one after the other (their fits share its clean episodes),
+    # each fit on all the workers.
+    execute([j for j in trainings if j.kind == "fit"], workers, executor, ray_address, on_done)
+    for job in (j for j in trainings if j.kind == "prepare"):
+        t1 = time.perf_counter()
+        _prepared(job.settings, Path(job.detect_root), workers)
+        on_done(job, {"kind": "prepare", "key": job.key, "seconds": time.perf_counter() - t1})
+    execute([j for j in trainings if j.kind == "train"], workers, executor, ray_address, on_done)
     execute(evaluations, workers, executor, ray_address, on_done)
     atomic_write_text(out / "benchmark.json", json.dumps(
         {"seconds": time.perf_counter() - t0, "workers": workers, "executor": executor,

@@ -1,0 +1,39 @@
+# Runtime defenses of zoo:ppo against adaptive attackers, p = 0.5, eps = 0.1, Gamma = 5, 100 episodes a cell.
+# Every learned attacker is trained against the defended system it attacks (the defense is part of its
+# cache key); "No Attack" is the defense's price on clean driving.
+#   robustdrive benchmark configs/experiments/defenses.yaml [--seeds 3] [--workers 2]
+# A hardened victim from `robustdrive adversarial-train` enters as a victim variant, e.g.
+#   - {name: PPO hardened, victim: runs/adversarial/ppo__s0/round-02/victim.zip}
+name: defenses
+description: >-
+  Runtime defenses (none, temporal smoothing, kinematic-consistency repair, detect-and-fallback on the
+  physics detector, repair then fallback) of the competent PPO victim against no attack, the timed rule,
+  unlimited PGD, and the sparse adversary with the strong recipe trained against each defended system
+  (PGD, eps 0.1, Gamma 5), p = 0.5.
+base:
+  scenario: default
+  epsilon: 0.1
+  budget: 5
+  episodes: 100
+  pg: pgd
+axes:
+  victim:
+    - {name: PPO, victim: "zoo:ppo"}
+  defense:
+    - {name: None, defenses: []}
+    - {name: Smooth, defenses: ["smooth:k=3"]}
+    - {name: Repair, defenses: [repair]}
+    - {name: Fallback, defenses: ["fallback:detector=physics,action=brake"]}
+    - {name: Repair + Fallback, defenses: [repair, "fallback:detector=physics,action=brake"]}
+  method:
+    - {name: No Attack, attack: none}
+    - {name: Timed PGD, attack: timed}
+    - {name: UA PGD, attack: unlimited, recipe: paper}
+    - {name: Ours PGD (adaptive), attack: sparse, recipe: strong}
+seeds: 1
+report:
+  title: "Runtime defenses against adaptive attackers (zoo:ppo, p = 0.5, PGD eps 0.1, Gamma 5)"
+  rows: [victim, defense]
+  columns: [method]
+  metrics: [SR, CR, AS, ANA, AE, intervention_steps, intervention_episodes]
+  figures: [frontier]
