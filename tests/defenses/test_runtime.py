@@ -141,7 +141,8 @@ def test_the_attacked_step_runs_the_defended_system(v2: Any) -> None:
     base = v2.unwrapped
     system = defense.DefendedPolicy(victim, [smooth])
     push = lambda v, s, lure, lo, hi: np.full_like(s, 0.05)  # noqa: E731
-    attacker = Attacker(victim, push, AttackerConfig(budget=1), base.observation_space, base.action_space, system)
+    spaces = base.observation_space, base.action_space
+    attacker = Attacker(victim, push, AttackerConfig(budget=1), *spaces, system)
     a, b = _obs(3.0, 100.0, {}), _obs(6.0, 97.0, {})
     attacker.start(a, seed=0)
     attacker.perturb(False, np.ones(1, dtype=np.float32))
