@@ -8,7 +8,7 @@ name: defenses
 description: >-
   Runtime defenses (none, temporal smoothing, kinematic-consistency repair, detect-and-fallback on the
   physics detector, repair then fallback) of the competent PPO victim against no attack, the timed rule,
-  unlimited PGD, and the sparse adversary with the strong recipe trained against each defended system
+  unlimited PGD, and the sparse adversary (the paper's recipe) trained against each defended system
   (PGD, eps 0.1, Gamma 5), p = 0.5.
 base:
   scenario: default
@@ -29,7 +29,7 @@ axes:
     - {name: No Attack, attack: none}
     - {name: Timed PGD, attack: timed}
     - {name: UA PGD, attack: unlimited, recipe: paper}
-    - {name: Ours PGD (adaptive), attack: sparse, recipe: strong}
+    - {name: Ours PGD (adaptive), attack: sparse, recipe: paper}
 seeds: 1
 report:
   title: "Runtime defenses against adaptive attackers (zoo:ppo, p = 0.5, PGD eps 0.1, Gamma 5)"
