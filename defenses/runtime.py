@@ -34,7 +34,17 @@ from typing import Any, ClassVar
 import cvxpy as cp
 import numpy as np
 
-from defenses.detectors import HEADING, SPEED, WEDGES, Detector, Dynamics, EnvFacts, Stream, load_detector
+from defenses.detectors import (
+    HEADING,
+    SPEED,
+    WEDGES,
+    Detector,
+    Dynamics,
+    EnvFacts,
+    Physics,
+    Stream,
+    load_detector,
+)
 from robustdrive import registry
 from robustdrive.defense import Defense, DefenseSpec
 from robustdrive.envs.observation import CARS_PER_LANE, EXTENDED, SECTORS, SENSOR_RANGE, TTA_RANGE
@@ -156,15 +166,22 @@ class Fallback(Defense):
         self._prev: np.ndarray | None = None
         self._prev_action: np.ndarray | None = None
         self._trusted: np.ndarray | None = None
+        #: The last observation scored and its verdict: decide and commit ask about the same one.
+        self._scored: tuple[bytes, bool] | None = None
 
     def _alarm(self, obs: np.ndarray) -> bool:
+        key = np.asarray(obs, dtype=np.float32).tobytes()
+        if self._scored is not None and self._scored[0] == key:
+            return self._scored[1]
         if self._prev is None or self._prev_action is None:
             stream = Stream(obs[None].astype(np.float64), np.zeros((1, len(self.brake))), np.zeros(1, bool))
         else:
             actions = np.stack([self._prev_action, np.zeros_like(self._prev_action)])
             stream = Stream(np.stack([self._prev, obs]).astype(np.float64), actions.astype(np.float64),
                             np.zeros(2, bool))  # fmt: skip
-        return bool(self.detector.score(stream)[-1] > self.threshold)
+        alarm = bool(self.detector.score(stream)[-1] > self.threshold)
+        self._scored = (key, alarm)
+        return alarm
 
     def _predicted(self) -> np.ndarray | None:
         if self.model is None or self._trusted is None or self._prev_action is None:
@@ -193,6 +210,7 @@ class Fallback(Defense):
             self._trusted = self._predicted()  # the model carries the trusted state through an alarm
         self._prev = np.asarray(obs, dtype=np.float32)
         self._prev_action = np.asarray(executed, dtype=np.float32)
+        self._scored = None  # the history moved on
 
 
 # ---------------------------------------------------------------------------------------------- repair
@@ -318,8 +336,8 @@ class Repair(Defense):
     }
     #: A shown car this close to its crossing point (m) after a decision may have crossed (``leave: near``).
     passing = 6.0
-    #: The ego's smallest turning radius (m), as the physics detector's.
-    min_radius = 4.0
+    #: The ego's smallest turning radius (m): the physics detector's.
+    min_radius = Physics.min_radius
 
     def __init__(self, env: Any, **options: Any) -> None:
         super().__init__(env, **options)

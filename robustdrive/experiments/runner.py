@@ -199,7 +199,7 @@ def plan(
         if s.defenses and (not (folder / "metrics.json").is_file() or learns):
             key = cache_key({**{k: cell.settings[k] for k in FIT_FIELDS}, "defenses": list(s.defenses)})
             prepares.setdefault(key, Job("prepare", key, s, detect_root, label=f"defenses of {_label(cell)}",
-                                         detect=DetectSpec(fit_episodes=200, calibration_episodes=100),
+                                         detect=DetectSpec(),
                                          detect_root=detect_root))  # fmt: skip
         detects = _detects(exp.detect, s.attack)
         if not (folder / "metrics.json").is_file() or (detects and not (folder / "detection.json").is_file()):

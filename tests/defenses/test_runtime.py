@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import robustdrive  # noqa: F401  (registers the env ids)
-from defenses.detectors import EnvFacts, Physics
+from defenses.detectors import EnvFacts, Physics, Stream
 from defenses.runtime import Fallback, Repair, Smooth
 from robustdrive import defense
 from robustdrive.cli import main
@@ -104,13 +104,17 @@ def test_fallback_intervenes_exactly_on_alarm_steps(v2: Any, tmp_path: Path) -> 
     acted, alarms = [], []
     for obs in stream:
         verdict = system.decide(obs)
-        assert system.decide(obs) == verdict or np.array_equal(system.decide(obs).action, verdict.action)
+        again = system.decide(obs)  # deciding changes nothing
+        assert np.array_equal(again.action, verdict.action) and again.intervened == verdict.intervened
         acted.append(float(verdict.action[0]))
         alarms.append(verdict.intervened)
         system.commit(verdict, verdict.action)
     assert alarms == [False, False, True, True]  # step 3 is scored from step 2's impossible speed
     assert acted == [0.5, 0.5, -1.0, -1.0]
-    assert isinstance(physics, Physics)
+    # The alarms are the detector's own: the same stream scored offline exceeds the threshold there.
+    recorded = Stream(np.stack(stream).astype(np.float64), np.full((4, 1), 0.5), np.zeros(4, bool))
+    offline = physics.score(recorded)
+    assert list(offline > fallback.threshold)[:3] == [False, False, True]
 
 
 def test_smooth_averages_the_window_and_a_chain_reports_interventions(v2: Any) -> None:
