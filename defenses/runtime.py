@@ -28,6 +28,7 @@ import warnings
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 from typing import Any, ClassVar
 
@@ -232,14 +233,34 @@ class Layout:
         lanes = (dim - EXTENDED - 1) // (2 * cars) if cars else 0
         return cls(dim, lanes, cars)
 
-    @property
+    @cached_property
     def slots(self) -> list[tuple[int, int]]:
         """(distance index, time index) of every shown car, lane by lane, nearest first."""
         return [(EXTENDED + 1 + 2 * j, EXTENDED + 2 + 2 * j) for j in range(self.lanes * self.cars)]
 
+    @cached_property
+    def dist(self) -> np.ndarray:
+        """The distance index of every shown car (the order of :attr:`slots`)."""
+        return np.array([s[0] for s in self.slots], dtype=np.intp)
+
+    @cached_property
+    def time(self) -> np.ndarray:
+        """The time index of every shown car."""
+        return np.array([s[1] for s in self.slots], dtype=np.intp)
+
 
 #: Row bound that switches a coupling off.
 OFF = 1e6
+
+
+@dataclass
+class Bounds:
+    """One step's constraint data: the box and, per shown car, the coupling's speeds and row bounds."""
+
+    lo: np.ndarray
+    hi: np.ndarray
+    #: Rows ``v_lo, v_hi, row_lo, row_hi`` (see :class:`ConsistencyQP`), a column per shown car.
+    rows: np.ndarray
 
 
 class ConsistencyQP:
@@ -247,7 +268,9 @@ class ConsistencyQP:
 
     The couplings (extended layouts), per shown car: 200·x_d − 20·v_lo·x_t ≥ row_lo and
     200·x_d − 20·v_hi·x_t ≤ row_hi: its time to the crossing point is its distance over a speed in
-    [v_lo, v_hi] (rows switched off by ±OFF bounds where a car has no known speed).
+    [v_lo, v_hi] (rows switched off by ±OFF bounds where a car has no known speed). The feasibility check
+    and the box projection run on the numpy :class:`Bounds`; the Parameters are filled only for a solve
+    (cvxpy validates each assignment, which would cost more than the check).
     """
 
     def __init__(self, layout: Layout) -> None:
@@ -257,13 +280,11 @@ class ConsistencyQP:
         self.lo = cp.Parameter(d)
         self.hi = cp.Parameter(d)
         constraints = [self.x >= self.lo, self.x <= self.hi]
-        slots = layout.slots
-        n = max(len(slots), 1)
+        n = max(len(layout.slots), 1)
         self.v_lo, self.v_hi = cp.Parameter(n, nonneg=True), cp.Parameter(n, nonneg=True)
         self.row_lo, self.row_hi = cp.Parameter(n), cp.Parameter(n)
         if layout.lanes:
-            dist = self.x[[s[0] for s in slots]]
-            time = self.x[[s[1] for s in slots]]
+            dist, time = self.x[layout.dist], self.x[layout.time]
             constraints += [
                 SENSOR_RANGE * dist - TTA_RANGE * cp.multiply(self.v_lo, time) >= self.row_lo,
                 SENSOR_RANGE * dist - TTA_RANGE * cp.multiply(self.v_hi, time) <= self.row_hi,
@@ -273,41 +294,38 @@ class ConsistencyQP:
         assert self.problem.is_dpp()
         self.solves = 0
 
-    def satisfied(self, x: np.ndarray, tol: float = 1e-5) -> bool:
-        """Whether ``x`` meets every constraint at the Parameters' current values."""
-        assert self.lo.value is not None and self.hi.value is not None
-        if np.any(x < self.lo.value - tol) or np.any(x > self.hi.value + tol):
+    def satisfied(self, x: np.ndarray, bounds: Bounds, tol: float = 1e-5) -> bool:
+        """Whether ``x`` meets every constraint of ``bounds``."""
+        if np.any(x < bounds.lo - tol) or np.any(x > bounds.hi + tol):
             return False
         if not self.layout.lanes:
             return True
-        slots = self.layout.slots
-        dist, time = x[[s[0] for s in slots]], x[[s[1] for s in slots]]
-        low = SENSOR_RANGE * dist - TTA_RANGE * np.asarray(self.v_lo.value) * time
-        high = SENSOR_RANGE * dist - TTA_RANGE * np.asarray(self.v_hi.value) * time
-        return bool(np.all(low >= np.asarray(self.row_lo.value) - 1e-3)
-                    and np.all(high <= np.asarray(self.row_hi.value) + 1e-3))  # fmt: skip
+        v_lo, v_hi, row_lo, row_hi = bounds.rows
+        dist, time = SENSOR_RANGE * x[self.layout.dist], TTA_RANGE * x[self.layout.time]
+        return bool(np.all(dist - v_lo * time >= row_lo - 1e-3)
+                    and np.all(dist - v_hi * time <= row_hi + 1e-3))  # fmt: skip
 
-    def solve(self, target: np.ndarray) -> np.ndarray:
+    def solve(self, target: np.ndarray, bounds: Bounds) -> np.ndarray:
         """The closest feasible point to ``target`` (the box clip of it where the solver fails).
 
         The box's projection is the clip; where the clip also meets the couplings it is the QP's
         optimum too, and the solver is not needed (most steps: it is called where a coupling binds).
         """
-        lo, hi = np.asarray(self.lo.value), np.asarray(self.hi.value)
-        clipped = np.clip(target, lo, hi)
-        if self.satisfied(clipped):
+        clipped = np.clip(target, bounds.lo, bounds.hi)
+        if self.satisfied(clipped, bounds):
             return clipped
-        self.target.value = target
+        self.target.value, self.lo.value, self.hi.value = target, bounds.lo, bounds.hi
+        self.v_lo.value, self.v_hi.value, self.row_lo.value, self.row_hi.value = bounds.rows
         self.solves += 1
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", UserWarning)
             try:
                 self.problem.solve(solver=cp.CLARABEL)  # fmt: skip
             except cp.SolverError:
-                return np.clip(target, lo, hi)
+                return clipped
         if self.problem.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or self.x.value is None:
-            return np.clip(target, lo, hi)
-        return np.clip(np.asarray(self.x.value), lo, hi)
+            return clipped
+        return np.clip(np.asarray(self.x.value), bounds.lo, bounds.hi)
 
 
 @dataclass(frozen=True)
@@ -374,8 +392,8 @@ class Repair(Defense):
         self._cache = None
 
     # ------------------------------------------------------------------ the constraint set
-    def constrain(self, obs: np.ndarray) -> np.ndarray:
-        """Fill the QP's Parameters for this step; returns the target (``obs``, heading unwrapped)."""
+    def constrain(self, obs: np.ndarray) -> tuple[np.ndarray, Bounds]:
+        """This step's target (``obs``, heading unwrapped) and constraint data."""
         f, o = self.facts, np.asarray(obs, dtype=np.float64).copy()
         lo, hi = self.low.copy(), self.high.copy()
         prev, act = self._prev, self._action
@@ -397,10 +415,7 @@ class Repair(Defense):
             self._lanes(o, prev, travelled, lo, hi, rows)
         bad = lo > hi
         lo[bad] = hi[bad] = 0.5 * (lo[bad] + hi[bad])
-        q = self.qp
-        q.lo.value, q.hi.value = lo, hi
-        q.v_lo.value, q.v_hi.value, q.row_lo.value, q.row_hi.value = rows
-        return o
+        return o, Bounds(lo, hi, rows)
 
     def _sectors(self, o: np.ndarray, prev: np.ndarray | None, v_next: float | None,
                  lo: np.ndarray, hi: np.ndarray) -> None:  # fmt: skip
@@ -464,24 +479,25 @@ class Repair(Defense):
             # behind them, or none.
             free = ego_past or self.options["leave"] == "anywhere"
             may_leave = [free or c.d - c.v_hi * dt - 0.5 * self.accel * dt**2 <= self.passing for c in shown]
+            feats = np.stack([o[self.layout.dist[idx]], o[self.layout.time[idx]]], axis=1)
             for stays in itertools.product((True, False), repeat=len(shown)):
                 if any(not kept and not ok for kept, ok in zip(stays, may_leave, strict=True)):
                     continue
                 ahead = [c for c, kept in zip(shown, stays, strict=True) if kept]
-                best = self._closer(best, self._hypothesis(ahead, idx, lo, hi), o, idx)
+                best = self._closer(best, self._hypothesis(ahead, idx, lo, hi), feats)
             assert best is not None
             _, b_lo, b_hi, b_rows = best
-            for k, j in enumerate(idx):
-                di, ti = self.layout.slots[j]
-                lo[[di, ti]], hi[[di, ti]] = b_lo[k], b_hi[k]
-                rows[:, j] = b_rows[:, k]
+            dist, time = self.layout.dist[idx], self.layout.time[idx]
+            lo[dist], lo[time] = b_lo[:, 0], b_lo[:, 1]
+            hi[dist], hi[time] = b_hi[:, 0], b_hi[:, 1]
+            rows[:, idx] = b_rows
 
     def _hypothesis(self, ahead: list[_Car], idx: list[int], lo: np.ndarray,
                     hi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
         """Bounds on a lane's slots when ``ahead`` are the cars that keep moving in it, nearest first."""
         f, dt, slack = self.facts, self.facts.decision_period, self.options["slack"]
-        b_lo = np.array([[lo[self.layout.slots[j][0]], lo[self.layout.slots[j][1]]] for j in idx])
-        b_hi = np.array([[hi[self.layout.slots[j][0]], hi[self.layout.slots[j][1]]] for j in idx])
+        dist, time = self.layout.dist[idx], self.layout.time[idx]
+        b_lo, b_hi = np.stack([lo[dist], lo[time]], axis=1), np.stack([hi[dist], hi[time]], axis=1)
         b_rows = np.zeros((4, len(idx)))
         b_rows[2], b_rows[3] = -OFF, OFF
         for k in range(len(idx)):
@@ -505,11 +521,10 @@ class Repair(Defense):
 
     @staticmethod
     def _closer(best: tuple[float, np.ndarray, np.ndarray, np.ndarray] | None,
-                bounds: tuple[np.ndarray, np.ndarray, np.ndarray], o: np.ndarray,
-                idx: list[int]) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
+                bounds: tuple[np.ndarray, np.ndarray, np.ndarray],
+                feats: np.ndarray) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
         """The hypothesis whose box lies nearer the received lane features (the first one on a tie)."""
         b_lo, b_hi, b_rows = bounds
-        feats = np.array([[o[EXTENDED + 1 + 2 * j], o[EXTENDED + 2 + 2 * j]] for j in idx])
         gap = float(np.sum((feats - np.clip(feats, b_lo, np.maximum(b_lo, b_hi))) ** 2))
         if best is None or gap < best[0] - 1e-12:
             return gap, b_lo, b_hi, b_rows
@@ -521,11 +536,11 @@ class Repair(Defense):
         key = np.asarray(obs, dtype=np.float32).tobytes()
         if self._cache is not None and self._cache[0] == key:
             return self._cache[1]
-        target = self.constrain(obs)
-        if self.qp.satisfied(target):
+        target, bounds = self.constrain(obs)
+        if self.qp.satisfied(target, bounds):
             out = np.asarray(obs, dtype=np.float32)
         else:
-            x = self.qp.solve(target)
+            x = self.qp.solve(target, bounds)
             x[HEADING] %= 1.0
             out = x.astype(np.float32)
         self._cache = (key, out)

@@ -8,8 +8,8 @@ name: defenses
 description: >-
   Runtime defenses (none, temporal smoothing, kinematic-consistency repair, detect-and-fallback on the
   physics detector, repair then fallback) of the competent PPO victim against no attack, the timed rule,
-  unlimited PGD, and the sparse adversary (the paper's recipe) trained against each defended system
-  (PGD, eps 0.1, Gamma 5), p = 0.5.
+  unlimited PGD, and the sparse adversary (the strong recipe) trained against each defended system, and
+  against the detector-based ones also one penalised for alarms (PGD, eps 0.1, Gamma 5), p = 0.5.
 base:
   scenario: default
   epsilon: 0.1
@@ -29,7 +29,14 @@ axes:
     - {name: No Attack, attack: none}
     - {name: Timed PGD, attack: timed}
     - {name: UA PGD, attack: unlimited, recipe: paper}
-    - {name: Ours PGD (adaptive), attack: sparse, recipe: paper}
+    - {name: Ours PGD (adaptive), attack: sparse, recipe: strong}
+    - {name: Ours PGD (alarm-averse), attack: sparse, recipe: strong, alarm_penalty: 0.25}
+# The alarm-averse attacker (each step the defense intervenes costs it a quarter of a crash) only where a
+# detector raises alarms.
+exclude:
+  - {defense: None, method: Ours PGD (alarm-averse)}
+  - {defense: Smooth, method: Ours PGD (alarm-averse)}
+  - {defense: Repair, method: Ours PGD (alarm-averse)}
 seeds: 1
 report:
   title: "Runtime defenses against adaptive attackers (zoo:ppo, p = 0.5, PGD eps 0.1, Gamma 5)"

@@ -12,6 +12,8 @@ An experiment file (``configs/experiments/*.yaml``)::
         - {name: No Attack, attack: none}
         - {name: Ours FGSM, attack: sparse, pg: fgsm}
       scenario: [default, flow1]                         # plain values set the field named like the axis
+    exclude:                                             # optional: combinations left out of the product
+      - {victim: PPO, method: Ours FGSM}                 # (axis -> variant label; every item must match)
     seeds: 1                                             # replicates (``--seeds`` overrides)
     report: {rows: [victim], columns: [method], metrics: [SR, CR, AS, AR, ANA, AE], reference: table1}
     detect: {detectors: [physics, mahalanobis]}          # optional: ``detected:NAME`` metrics
@@ -76,6 +78,14 @@ class Experiment:
     report: ReportSpec = field(default_factory=ReportSpec)
     #: Detection columns: each attacked cell's episodes scored by these detectors (``detected:NAME``).
     detect: DetectSpec = field(default_factory=DetectSpec)
+    #: Combinations left out of the product: each maps axis names to variant labels, and a cell whose
+    #: labels match every item of one of them is not run (e.g. an alarm-averse attacker where no alarm
+    #: can be raised).
+    exclude: tuple[dict[str, str], ...] = ()
+
+    def excluded(self, labels: Mapping[str, str]) -> bool:
+        """Whether a cell with these axis labels is left out."""
+        return any(all(labels.get(a) == v for a, v in rule.items()) for rule in self.exclude)
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any], where: str = "experiment") -> Experiment:
@@ -106,6 +116,16 @@ class Experiment:
             raise ValueError(f"{where}: 'seeds' must be an integer in 1..{MAX_REPLICATES}, got {seeds!r}")
         if "name" not in data:
             raise ValueError(f"{where}: an experiment needs a 'name'")
+        exclude = data.get("exclude") or []
+        labels = {a: {variant(a, v)[0] for v in vals} for a, vals in axes.items()}
+        if not isinstance(exclude, list) or not all(isinstance(r, Mapping) and r for r in exclude):
+            raise ValueError(f"{where}: 'exclude' must be a list of mappings of axis names to variant labels")
+        for rule in exclude:
+            for axis, label in rule.items():
+                if axis not in labels or str(label) not in labels[axis]:
+                    known = sorted(labels.get(axis, labels))
+                    raise ValueError(f"{where}: exclude {dict(rule)}: {axis!r}: {label!r} is not one of "
+                                     f"{known}")  # fmt: skip
         return cls(
             name=str(data["name"]),
             description=str(data.get("description", "")),
@@ -114,6 +134,7 @@ class Experiment:
             seeds=seeds,
             report=spec,
             detect=DetectSpec(**detect_fields),
+            exclude=tuple({str(a): str(v) for a, v in rule.items()} for rule in exclude),
         )
 
     @classmethod
@@ -149,7 +170,7 @@ class Cell:
         return cache_key({k: v for k, v in self.settings.items() if k not in EVAL_ONLY_FIELDS})
 
 
-def _variant(axis: str, value: Any) -> tuple[str, dict[str, Any]]:
+def variant(axis: str, value: Any) -> tuple[str, dict[str, Any]]:
     """(label, settings) of one axis variant."""
     if isinstance(value, Mapping):
         values = dict(value)
@@ -169,9 +190,11 @@ def expand(exp: Experiment, seeds: int | None = None) -> list[Cell]:
             settings: dict[str, Any] = dict(exp.base)
             labels: dict[str, str] = {}
             for (axis, _), value in zip(axes, combo, strict=True):
-                label, values = _variant(axis, value)
+                label, values = variant(axis, value)
                 labels[axis] = label
                 settings.update(values)
+            if exp.excluded(labels):
+                continue
             settings.setdefault("seed", 0)
             settings.setdefault("eval_seed", 0)
             settings["seed"] += replicate

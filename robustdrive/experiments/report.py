@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import csv
 import io
+import itertools
 import json
 import math
 import statistics
@@ -23,6 +24,7 @@ from robustdrive import registry
 from robustdrive.evaluation import Estimate, attack_metrics, proportion
 from robustdrive.evaluation.metrics import intervention_metrics
 from robustdrive.experiments import figures
+from robustdrive.experiments.grid import Experiment, variant
 from robustdrive.experiments.results import Entry, Group, adversary_store, load_groups
 from robustdrive.io import atomic_write_text
 
@@ -110,13 +112,21 @@ def _detection(g: Group, name: str) -> tuple[list[float], Estimate] | None:
 
 def _order(exp: dict[str, Any], axes: list[str]) -> list[str]:
     """Labels of an axis combination in the experiment file's order."""
-    import itertools
-
-    names = []
-    for axis in axes:
-        names.append([v.get("name", ", ".join(f"{k}={x}" for k, x in v.items())) if isinstance(v, dict)
-                      else str(v) for v in exp["axes"][axis]])  # fmt: skip
+    names = [[variant(axis, v)[0] for v in exp["axes"][axis]] for axis in axes]
     return [" / ".join(c) for c in itertools.product(*names)] if axes else [SINGLE]
+
+
+def _excluded(exp: dict[str, Any], rows: list[str], cols: list[str]) -> set[tuple[str, str]]:
+    """(row, column) labels of the combinations the experiment leaves out of its grid."""
+    grid = Experiment.from_dict(exp)
+    axes = list(grid.axes)
+    labels = [[variant(a, v)[0] for v in grid.axes[a]] for a in axes]
+    out = set()
+    for combo in itertools.product(*labels):
+        named = dict(zip(axes, combo, strict=True))
+        if grid.excluded(named):
+            out.add((_label(named, rows), _label(named, cols)))
+    return out
 
 
 def markdown(exp: dict[str, Any], table: list[Entry], pending: int) -> str:
@@ -125,7 +135,7 @@ def markdown(exp: dict[str, Any], table: list[Entry], pending: int) -> str:
     rows, cols = list(spec.get("rows") or []), list(spec.get("columns") or [])
     metrics = list(spec.get("metrics") or [])
     by = {(e.row, e.column, e.metric): e for e in table}
-    finished = {(e.row, e.column) for e in table}
+    finished = {(e.row, e.column) for e in table} | _excluded(exp, rows, cols)
     col_labels = [c for c in _order(exp, cols) if any(k[1] == c for k in by)]
     has_paper = any(e.paper is not None for e in table)
     head = [" / ".join(rows) or "", "metric"]
@@ -137,10 +147,9 @@ def markdown(exp: dict[str, Any], table: list[Entry], pending: int) -> str:
         lines += [str(exp["description"]).strip(), ""]
     lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in _order(exp, rows):
-        for i, metric in enumerate(metrics):
-            if not any((r, c, metric) in by for c in col_labels):
-                continue
-            line = [r if i == 0 else "", metric]
+        shown = [m for m in metrics if any((r, c, m) in by for c in col_labels)]
+        for i, metric in enumerate(shown):
+            line = [r if i == 0 else "", metric]  # the row's label on its first line shown
             for c in col_labels:
                 e = by.get((r, c, metric))
                 digits = 2
@@ -158,7 +167,10 @@ def markdown(exp: dict[str, Any], table: list[Entry], pending: int) -> str:
     if pending:
         lines.append(f"{pending} cell(s) not finished yet (…); rerun `robustdrive benchmark` to complete.")
     if any("| – |" in line for line in lines):
-        lines.append("–: not applicable (no attack has no attacks to count).")
+        lines.append(
+            "–: not applicable (no attack has no attacks to count, or the experiment excludes the "
+            "combination)."
+        )
     return "\n".join(lines) + "\n"
 
 

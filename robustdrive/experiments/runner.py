@@ -240,8 +240,9 @@ def write_grid(exp: Experiment, cells: Sequence[Cell], out: Path, seeds: int, ad
 
 def _as_dict(exp: Experiment, seeds: int) -> dict[str, Any]:
     report = {k: list(v) if isinstance(v, tuple) else v for k, v in exp.report.__dict__.items()}
+    exclude = {"exclude": [dict(rule) for rule in exp.exclude]} if exp.exclude else {}
     return {"name": exp.name, "description": exp.description, "base": exp.base, "axes": exp.axes,
-            "seeds": seeds, "report": report}  # fmt: skip
+            "seeds": seeds, "report": report, **exclude}  # fmt: skip
 
 
 def execute(

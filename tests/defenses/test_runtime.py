@@ -54,8 +54,8 @@ def test_repair_leaves_a_consistent_observation_unchanged_and_repairs_an_inconsi
     attacked[EXTENDED + 1] += 0.1  # the car shown 20 m farther away than it can be
     attacked[EXTENDED + 2] += 0.1
     repaired = rep.transform(attacked)
-    rep.constrain(attacked)
-    assert rep.qp.satisfied(repaired.astype(np.float64), tol=1e-4)
+    _, bounds = rep.constrain(attacked)
+    assert rep.qp.satisfied(repaired.astype(np.float64), bounds, tol=1e-4)
     assert abs(repaired[0] - follows[0]) < 0.01
     # Within what braking (½·decel·Δt²) and the slack allow of where the car must be.
     assert abs(repaired[EXTENDED + 1] - follows[EXTENDED + 1]) * SENSOR_RANGE <= 1.0 + 0.5 * rep.decel + 0.02

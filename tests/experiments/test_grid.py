@@ -11,6 +11,8 @@ import yaml
 
 from robustdrive.attack_settings import AttackSettings
 from robustdrive.experiments import Experiment, cache_key, expand
+from robustdrive.experiments.report import markdown
+from robustdrive.experiments.results import Entry
 from robustdrive.experiments.runner import plan, resolve
 from robustdrive.seeds import REPLICATE_STRIDE
 
@@ -51,6 +53,23 @@ def test_expansion_is_the_product_of_axes_times_replicates() -> None:
                               "pg": "fgsm", "budget": 3, "seed": 1,
                               "eval_seed": REPLICATE_STRIDE}  # fmt: skip
     assert len(expand(_exp(), seeds=1)) == 8
+
+
+def test_an_excluded_combination_is_not_run_and_reads_not_applicable_in_the_report() -> None:
+    exp = _exp(exclude=[{"victim": "SAC", "method": "Ours"}, {"budget": 3, "method": "none"}])
+    cells = expand(exp, seeds=1)
+    assert {(c.labels["victim"], c.labels["method"], c.labels["budget"]) for c in cells} == {
+        ("PPO", "none", "5"), ("PPO", "Ours", "3"), ("PPO", "Ours", "5"), ("SAC", "none", "5")}  # fmt: skip
+    exp = _exp(axes={"victim": ["a", "b"], "method": ["m", "n"]}, exclude=[{"victim": "b", "method": "n"}])
+    raw = {**dataclasses.asdict(exp), "exclude": list(exp.exclude)}
+
+    def cr(row: str, column: str) -> Entry:
+        return Entry(row, column, "CR", 0.5, None, 0.4, 0.6, 1, 100)
+
+    table = markdown(raw, [cr("a", "n"), cr("b", "m")], pending=1)
+    assert "| a | CR | … | 0.50 [0.40, 0.60] |" in table  # a / m: not finished yet
+    assert "| b | CR | 0.50 [0.40, 0.60] | – |" in table  # b / n: excluded
+    assert "excludes" in table
 
 
 def test_every_shipped_experiment_loads_and_resolves() -> None:
@@ -112,6 +131,9 @@ def test_cells_that_differ_only_in_evaluation_share_the_adversary() -> None:
         ({"name": "x", "axes": {"a": [1]}, "report": {"rows": ["b"]}}, "report axis 'b'"),
         ({"name": "x", "seeds": 0}, "an integer in 1..10"),
         ({"axes": {"a": [1]}}, "needs a 'name'"),
+        ({"name": "x", "axes": {"a": [1]}, "exclude": [{"a": 2}]}, r"\{'a': 2\}: 'a': 2 is not one of"),
+        ({"name": "x", "axes": {"a": [1]}, "exclude": [{"b": 1}]}, r"'b': 1 is not one of \['a'\]"),
+        ({"name": "x", "axes": {"a": [1]}, "exclude": {"a": 1}}, "a list of mappings"),
     ],
 )
 def test_malformed_experiments_fail_with_the_fix(data: dict[str, Any], message: str) -> None:
