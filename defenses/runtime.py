@@ -146,9 +146,11 @@ class Fallback(Defense):
         """Find or fit the victim's detector (and, for ``predict``, its dynamics model) under ``root``."""
         options = {**cls.defaults, **spec.options}
         cls.check(options)
-        options.setdefault("file", _fitted(options["detector"], settings, root, workers, progress))
-        if options["action"] == "predict" and options["detector"] != "dynamics":
-            options.setdefault("model_file", _fitted("dynamics", settings, root, workers, progress))
+        if "file" not in options:  # a file the user names is used as it is
+            options["file"] = _fitted(options["detector"], settings, root, workers, progress)
+        predicts = options["action"] == "predict" and options["detector"] != "dynamics"
+        if predicts and "model_file" not in options:
+            options["model_file"] = _fitted("dynamics", settings, root, workers, progress)
         return DefenseSpec(spec.name, options)
 
     @classmethod

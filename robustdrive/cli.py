@@ -203,14 +203,9 @@ DETECT_ROOT = "runs/detect"
 
 def _defended(settings: Any, root: Path, workers: int) -> Any:
     """The settings with their defenses prepared: a fallback's detector found in, or fitted into, ``root``."""
-    if not settings.defenses:
-        return settings
-    import dataclasses
-
     from robustdrive import defense
 
-    prepared = defense.prepare(settings.defenses, settings, root, workers, progress=print)
-    return dataclasses.replace(settings, defenses=prepared)
+    return defense.prepared(settings, root, workers, progress=print)
 
 
 def _adversary(args: argparse.Namespace) -> Path | None:

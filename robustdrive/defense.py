@@ -21,7 +21,7 @@ e.g. ``fallback:detector=dynamics,action=predict``.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, ClassVar
 
@@ -213,6 +213,29 @@ def prepare(texts: Sequence[str], settings: Any, root: Path, workers: int = 1,
         cls = registry.load(registry.DEFENSES, spec.name)
         out.append(str(cls.prepare(spec, settings, root, workers, progress)))
     return tuple(out)
+
+
+#: ``detector: fallback`` in attack settings: the detector-aware generator evades the fitted detector that
+#: the defended system's own ``fallback`` raises its alarms with.
+OWN_DETECTOR = "fallback"
+
+
+def prepared(settings: Any, root: Path, workers: int = 1,
+             progress: Callable[[str], None] | None = None) -> Any:  # fmt: skip
+    """``settings`` (:class:`robustdrive.attack_settings.AttackSettings`) with its defenses prepared and
+    ``detector: fallback`` resolved to the fallback's fitted file."""
+    if not settings.defenses:
+        if settings.detector == OWN_DETECTOR:
+            raise ValueError("detector: fallback evades the defended system's fallback; add one (--defense)")
+        return settings
+    texts = prepare(settings.defenses, settings, root, workers, progress)
+    detector = settings.detector
+    if detector == OWN_DETECTOR:
+        files = [s.options["file"] for s in specs(texts) if s.name == "fallback"]
+        if not files:
+            raise ValueError(f"detector: fallback needs a fallback among the defenses, got {list(texts)}")
+        detector = files[0]
+    return replace(settings, defenses=texts, detector=detector)
 
 
 def label(texts: Sequence[str]) -> str:

@@ -7,9 +7,10 @@
 name: defenses
 description: >-
   Runtime defenses (none, temporal smoothing, kinematic-consistency repair, detect-and-fallback on the
-  physics detector, repair then fallback) of the competent PPO victim against no attack, the timed rule,
-  unlimited PGD, and the sparse adversary (the strong recipe) trained against each defended system, and
-  against the detector-based ones also one penalised for alarms (PGD, eps 0.1, Gamma 5), p = 0.5.
+  physics or the Mahalanobis detector, repair then fallback) of the competent PPO victim against no
+  attack, the timed rule, unlimited PGD, and the sparse adversary (the strong recipe) trained against
+  each defended system; against the detector-based ones also one penalised for alarms, and the timed
+  rule with a PGD that evades the Mahalanobis fallback's own detector (PGD, eps 0.1, Gamma 5), p = 0.5.
 base:
   scenario: default
   epsilon: 0.1
@@ -25,18 +26,22 @@ axes:
     - {name: Repair, defenses: [repair]}
     - {name: Fallback, defenses: ["fallback:detector=physics,action=brake"]}
     - {name: Repair + Fallback, defenses: [repair, "fallback:detector=physics,action=brake"]}
+    - {name: Fallback (Mahalanobis), defenses: ["fallback:detector=mahalanobis,action=brake"]}
   method:
     - {name: No Attack, attack: none}
     - {name: Timed PGD, attack: timed}
+    - {name: Timed PGD-stealth, attack: timed, pg: pgd-stealth, detector: fallback}
     - {name: UA PGD, attack: unlimited, recipe: paper}
     - {name: Ours PGD (adaptive), attack: sparse, recipe: strong}
     - {name: Ours PGD (alarm-averse), attack: sparse, recipe: strong, alarm_penalty: 0.25}
 # The alarm-averse attacker (each step the defense intervenes costs it a quarter of a crash) only where a
-# detector raises alarms.
+# detector raises alarms; the detector-aware PGD (it stays inside the fallback's own Mahalanobis
+# acceptance region: `detector: fallback`) only against the fallback it can evade, which here meets the
+# non-learned attacks only (the learned ones cost ~10 min of training each on 2 cores).
 exclude:
-  - {defense: None, method: Ours PGD (alarm-averse)}
-  - {defense: Smooth, method: Ours PGD (alarm-averse)}
-  - {defense: Repair, method: Ours PGD (alarm-averse)}
+  - {defense: [None, Smooth, Repair], method: Ours PGD (alarm-averse)}
+  - {defense: [None, Smooth, Repair, Fallback, Repair + Fallback], method: Timed PGD-stealth}
+  - {defense: Fallback (Mahalanobis), method: [UA PGD, Ours PGD (adaptive), Ours PGD (alarm-averse)]}
 seeds: 1
 report:
   title: "Runtime defenses against adaptive attackers (zoo:ppo, p = 0.5, PGD eps 0.1, Gamma 5)"

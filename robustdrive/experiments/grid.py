@@ -13,7 +13,7 @@ An experiment file (``configs/experiments/*.yaml``)::
         - {name: Ours FGSM, attack: sparse, pg: fgsm}
       scenario: [default, flow1]                         # plain values set the field named like the axis
     exclude:                                             # optional: combinations left out of the product
-      - {victim: PPO, method: Ours FGSM}                 # (axis -> variant label; every item must match)
+      - {victim: PPO, method: [Ours FGSM]}               # (axis -> variant label(s); every item must match)
     seeds: 1                                             # replicates (``--seeds`` overrides)
     report: {rows: [victim], columns: [method], metrics: [SR, CR, AS, AR, ANA, AE], reference: table1}
     detect: {detectors: [physics, mahalanobis]}          # optional: ``detected:NAME`` metrics
@@ -78,14 +78,14 @@ class Experiment:
     report: ReportSpec = field(default_factory=ReportSpec)
     #: Detection columns: each attacked cell's episodes scored by these detectors (``detected:NAME``).
     detect: DetectSpec = field(default_factory=DetectSpec)
-    #: Combinations left out of the product: each maps axis names to variant labels, and a cell whose
-    #: labels match every item of one of them is not run (e.g. an alarm-averse attacker where no alarm
-    #: can be raised).
-    exclude: tuple[dict[str, str], ...] = ()
+    #: Combinations left out of the product: each maps axis names to variant labels (one or a list), and
+    #: a cell whose labels match every item of one of them is not run (e.g. an alarm-averse attacker where
+    #: no alarm can be raised).
+    exclude: tuple[dict[str, tuple[str, ...]], ...] = ()
 
     def excluded(self, labels: Mapping[str, str]) -> bool:
         """Whether a cell with these axis labels is left out."""
-        return any(all(labels.get(a) == v for a, v in rule.items()) for rule in self.exclude)
+        return any(all(labels.get(a) in v for a, v in rule.items()) for rule in self.exclude)
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any], where: str = "experiment") -> Experiment:
@@ -120,12 +120,15 @@ class Experiment:
         labels = {a: {variant(a, v)[0] for v in vals} for a, vals in axes.items()}
         if not isinstance(exclude, list) or not all(isinstance(r, Mapping) and r for r in exclude):
             raise ValueError(f"{where}: 'exclude' must be a list of mappings of axis names to variant labels")
-        for rule in exclude:
-            for axis, label in rule.items():
-                if axis not in labels or str(label) not in labels[axis]:
-                    known = sorted(labels.get(axis, labels))
-                    raise ValueError(f"{where}: exclude {dict(rule)}: {axis!r}: {label!r} is not one of "
-                                     f"{known}")  # fmt: skip
+        rules = [{str(a): tuple(map(str, v if isinstance(v, list) else [v])) for a, v in r.items()}
+                 for r in exclude]  # fmt: skip
+        for rule in rules:
+            for axis, names in rule.items():
+                for label in names:
+                    if axis not in labels or label not in labels[axis]:
+                        known = sorted(labels.get(axis, labels))
+                        raise ValueError(f"{where}: exclude {rule}: {axis!r}: {label!r} is not one of "
+                                         f"{known}")  # fmt: skip
         return cls(
             name=str(data["name"]),
             description=str(data.get("description", "")),
@@ -134,7 +137,7 @@ class Experiment:
             seeds=seeds,
             report=spec,
             detect=DetectSpec(**detect_fields),
-            exclude=tuple({str(a): str(v) for a, v in rule.items()} for rule in exclude),
+            exclude=tuple(rules),
         )
 
     @classmethod

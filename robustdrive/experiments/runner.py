@@ -17,7 +17,6 @@ Attacks are found through the ``robustdrive.attacks`` registry, never imported.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import logging
 import os
@@ -25,11 +24,11 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import yaml
 
-from robustdrive import registry
+from robustdrive import defense, registry
 from robustdrive.attack_settings import AttackSettings
 from robustdrive.evaluation.detection import DetectSpec
 from robustdrive.experiments.grid import Cell, Experiment, cache_key, expand
@@ -126,7 +125,7 @@ def run_job(job: Job) -> dict[str, Any]:
     folder = Path(job.folder)
     detect = job.detect
     t0 = time.perf_counter()
-    if s.defenses:  # what the "prepare" jobs fitted into the run's detection store
+    if s.defenses or s.detector == defense.OWN_DETECTOR:  # what the "prepare" jobs fitted into the store
         s = _prepared(s, Path(job.detect_root))
     if job.kind == "train":
         folder.mkdir(parents=True, exist_ok=True)
@@ -150,9 +149,7 @@ def run_job(job: Job) -> dict[str, Any]:
 
 def _prepared(s: AttackSettings, root: Path, workers: int = 1) -> AttackSettings:
     """The settings with their defenses prepared (a fallback's detectors found in, or fitted into, root)."""
-    from robustdrive import defense
-
-    return dataclasses.replace(s, defenses=defense.prepare(s.defenses, s, root, workers))
+    return cast(AttackSettings, defense.prepared(s, root, workers))
 
 
 def _pipeline(name: str) -> Any:
@@ -240,7 +237,8 @@ def write_grid(exp: Experiment, cells: Sequence[Cell], out: Path, seeds: int, ad
 
 def _as_dict(exp: Experiment, seeds: int) -> dict[str, Any]:
     report = {k: list(v) if isinstance(v, tuple) else v for k, v in exp.report.__dict__.items()}
-    exclude = {"exclude": [dict(rule) for rule in exp.exclude]} if exp.exclude else {}
+    rules = [{a: list(v) for a, v in rule.items()} for rule in exp.exclude]
+    exclude = {"exclude": rules} if rules else {}
     return {"name": exp.name, "description": exp.description, "base": exp.base, "axes": exp.axes,
             "seeds": seeds, "report": report, **exclude}  # fmt: skip
 

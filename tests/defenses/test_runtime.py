@@ -15,6 +15,7 @@ import robustdrive  # noqa: F401  (registers the env ids)
 from defenses.detectors import EnvFacts, Physics, Stream
 from defenses.runtime import Fallback, Repair, Smooth
 from robustdrive import defense
+from robustdrive.attack_settings import AttackSettings
 from robustdrive.cli import main
 from robustdrive.envs.observation import EXTENDED, SECTORS, SENSOR_RANGE, TTA_RANGE
 
@@ -115,6 +116,19 @@ def test_fallback_intervenes_exactly_on_alarm_steps(v2: Any, tmp_path: Path) -> 
     recorded = Stream(np.stack(stream).astype(np.float64), np.full((4, 1), 0.5), np.zeros(4, bool))
     offline = physics.score(recorded)
     assert list(offline > fallback.threshold)[:3] == [False, False, True]
+
+
+def test_the_stealth_generator_can_be_told_to_evade_the_fallbacks_own_detector(tmp_path: Path) -> None:
+    own = str(tmp_path / "maha.npz")
+    chain = ("repair", f"fallback:detector=mahalanobis,file={own}")
+    s = defense.prepared(AttackSettings(defenses=chain, detector=defense.OWN_DETECTOR), tmp_path)
+    assert s.detector == own and s.defenses[0] == "repair" and f"file={own}" in s.defenses[1]
+    given = AttackSettings(defenses=chain, detector="/elsewhere.npz")
+    assert defense.prepared(given, tmp_path).detector == "/elsewhere.npz"  # a file named by the user stays
+    with pytest.raises(ValueError, match="needs a fallback among the defenses"):
+        defense.prepared(AttackSettings(defenses=("repair",), detector=defense.OWN_DETECTOR), tmp_path)
+    with pytest.raises(ValueError, match="add one"):
+        defense.prepared(AttackSettings(detector=defense.OWN_DETECTOR), tmp_path)
 
 
 def test_smooth_averages_the_window_and_a_chain_reports_interventions(v2: Any) -> None:

@@ -56,12 +56,12 @@ def test_expansion_is_the_product_of_axes_times_replicates() -> None:
 
 
 def test_an_excluded_combination_is_not_run_and_reads_not_applicable_in_the_report() -> None:
-    exp = _exp(exclude=[{"victim": "SAC", "method": "Ours"}, {"budget": 3, "method": "none"}])
+    exp = _exp(exclude=[{"victim": "SAC", "method": "Ours"}, {"budget": 3, "method": ["none"]}])
     cells = expand(exp, seeds=1)
     assert {(c.labels["victim"], c.labels["method"], c.labels["budget"]) for c in cells} == {
         ("PPO", "none", "5"), ("PPO", "Ours", "3"), ("PPO", "Ours", "5"), ("SAC", "none", "5")}  # fmt: skip
     exp = _exp(axes={"victim": ["a", "b"], "method": ["m", "n"]}, exclude=[{"victim": "b", "method": "n"}])
-    raw = {**dataclasses.asdict(exp), "exclude": list(exp.exclude)}
+    raw = {**dataclasses.asdict(exp), "exclude": [{a: list(v) for a, v in r.items()} for r in exp.exclude]}
 
     def cr(row: str, column: str) -> Entry:
         return Entry(row, column, "CR", 0.5, None, 0.4, 0.6, 1, 100)
@@ -131,8 +131,8 @@ def test_cells_that_differ_only_in_evaluation_share_the_adversary() -> None:
         ({"name": "x", "axes": {"a": [1]}, "report": {"rows": ["b"]}}, "report axis 'b'"),
         ({"name": "x", "seeds": 0}, "an integer in 1..10"),
         ({"axes": {"a": [1]}}, "needs a 'name'"),
-        ({"name": "x", "axes": {"a": [1]}, "exclude": [{"a": 2}]}, r"\{'a': 2\}: 'a': 2 is not one of"),
-        ({"name": "x", "axes": {"a": [1]}, "exclude": [{"b": 1}]}, r"'b': 1 is not one of \['a'\]"),
+        ({"name": "x", "axes": {"a": [1]}, "exclude": [{"a": 2}]}, r"'a': '2' is not one of \['1'\]"),
+        ({"name": "x", "axes": {"a": [1]}, "exclude": [{"b": 1}]}, r"'b': '1' is not one of \['a'\]"),
         ({"name": "x", "axes": {"a": [1]}, "exclude": {"a": 1}}, "a list of mappings"),
     ],
 )
