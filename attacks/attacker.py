@@ -60,6 +60,8 @@ class _Strike:
     seen: np.ndarray
     linf: float = 0.0
     l2: float = 0.0
+    #: Victim queries the generator made (black-box generators).
+    queries: int = 0
 
 
 class Attacker:
@@ -149,8 +151,9 @@ class Attacker:
         if attack and self.config.mode == "perturb":
             assert self.generator is not None
             delta = self.generator(self.victim, self.obs, lure, self.low, self.high)
+            queries = int(getattr(self.generator, "last_queries", 0))
             strike = _Strike(attack, lure, self.obs + delta, float(np.abs(delta).max(initial=0.0)),
-                             float(np.linalg.norm(delta)))  # fmt: skip
+                             float(np.linalg.norm(delta)), queries)  # fmt: skip
         watch = getattr(self.generator, "observed", None)
         if watch is not None:
             watch(strike.seen)
@@ -198,6 +201,7 @@ class Attacker:
                 observation=tuple(float(x) for x in strike.seen),
                 forced=forced,
                 intervened=bool(verdict is not None and verdict.intervened and not forced),
+                queries=strike.queries,
             )
         )
         self._strike = None

@@ -20,7 +20,8 @@ from robustdrive.attack_settings import AttackSettings
 def make_generator(s: AttackSettings) -> Any:
     """The perturbation generator named by ``s.pg``, from the registry."""
     factory = registry.load(registry.PERTURBATIONS, s.pg)
-    extra = {"detector": s.detector} if s.detector else {}
+    extra = {k: v for k, v in (("detector", s.detector), ("surrogate", s.surrogate), ("queries", s.queries))
+             if v is not None}  # fmt: skip
     return factory(epsilon=s.epsilon, steps=s.pgd_steps, **extra)
 
 
@@ -59,11 +60,12 @@ def make_adversary_env(s: AttackSettings, attack: Attack, config: AdversaryConfi
         env.close()
         raise
     generator = make_generator(s) if attack.perturbs and config.mode == "perturb" else None
-    if generator is not None and not hasattr(victim, "action_tensor"):
+    black_box = getattr(generator, "black_box", False)
+    if generator is not None and not black_box and not hasattr(victim, "action_tensor"):
         env.close()
         raise ValueError(
-            f"{s.victim} has no differentiable action, so {s.pg} cannot perturb it; "
-            "attack it with --force (the lure is executed) or --attack action-modification"
+            f"{s.victim} has no differentiable action, so {s.pg} cannot perturb it; attack it black-box "
+            "(--pg query or surrogate), with --force (the lure is executed) or --attack action-modification"
         )
     defended = None
     if s.defenses:

@@ -79,7 +79,7 @@ class GradientPerturbation:
 
     def project(self, x: np.ndarray, delta: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
         """δ onto the ε-ball ∩ the observation bounds (a detector-aware subclass also keeps it accepted)."""
-        return _project(x, delta, np.float32(self.epsilon), lo, hi)
+        return project_linf(x, delta, np.float32(self.epsilon), lo, hi)
 
     def __call__(
         self, victim: Differentiable, obs: np.ndarray, lure: np.ndarray, low: np.ndarray, high: np.ndarray
@@ -107,8 +107,11 @@ class GradientPerturbation:
         return best.reshape(np.shape(obs)).astype(np.float32, copy=False)
 
 
-def _project(x: np.ndarray, delta: np.ndarray, eps: np.float32, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    """Into the ε-ball, then so that x + δ lies in [lo, hi] (which keeps it in the ball: x is inside)."""
+def project_linf(
+    x: np.ndarray, delta: np.ndarray, eps: np.float32, lo: np.ndarray, hi: np.ndarray
+) -> np.ndarray:
+    """Into the ε-ball, then so that x + δ lies in [lo, hi] (which keeps it in the ball: x is inside); a
+    batch of δ rows broadcasts against one x."""
     delta = np.clip(delta, -eps, eps)
     return np.maximum(np.minimum(x + delta, hi), lo) - x
 

@@ -224,12 +224,68 @@ def record_pictures(s: AttackSettings, adversary: Path | None, out: Path, k: int
     return paths
 
 
+def prepare(s: AttackSettings, root: Path, workers: int = 1,
+            progress: Callable[[str], None] | None = None) -> AttackSettings:  # fmt: skip
+    """The settings with what they need fitted first, found in or fitted into ``root`` (per victim): the
+    defenses' detectors (:func:`robustdrive.defense.prepared`) and, for ``--pg surrogate`` without a
+    file, the victim's surrogate."""
+    from robustdrive import defense
+
+    s = defense.prepared(s, root, workers, progress)
+    if s.pg == "surrogate" and s.surrogate is None:
+        s = dataclasses.replace(s, surrogate=str(fitted_surrogate(s, root, progress)))
+    return s
+
+
+def needs_preparing(s: AttackSettings) -> bool:
+    """Whether :func:`prepare` has anything to fit for ``s``."""
+    return bool(s.defenses) or (s.pg == "surrogate" and s.surrogate is None)
+
+
+def fitted_surrogate(s: AttackSettings, root: Path, progress: Callable[[str], None] | None = None) -> Path:
+    """The victim's surrogate for ``s``' query budget and ε under ``root`` (fitted there if missing)."""
+    from attacks.blackbox import SurrogateFit, fit_surrogate
+    from attacks.build import load_attack_victim
+    from robustdrive.victims import victim_root
+
+    fit = SurrogateFit() if s.queries is None else SurrogateFit(queries=s.queries)
+    path = victim_root(root, s.victim) / "surrogates" / f"q{fit.queries}-eps{s.epsilon:g}.pt"
+    if path.is_file():
+        return path
+    if progress:
+        progress(f"fitting a surrogate of {s.victim} from {fit.queries} victim queries into {path}")
+    assert s.env is not None
+    env = gym.make(s.env, scenario=s.scenario)
+    try:
+        model = fit_surrogate(load_attack_victim(s.victim, env), env, fit, s.epsilon, progress)
+    finally:
+        env.close()
+    model.save(path)
+    return path
+
+
+def _query_cost(s: AttackSettings, records: list[EpisodeRecord]) -> dict[str, Any] | None:
+    """A black-box generator's victim queries: per attacked step and in all, with the surrogate's fit."""
+    if not getattr(make_generator(s), "black_box", False):
+        return None
+    from attacks.blackbox import surrogate_cost
+
+    per_step = [t.queries for r in records for t in r.trace if t.attacked and not t.forced]
+    out: dict[str, Any] = {"per_attacked_step": sum(per_step) / len(per_step) if per_step else 0.0,
+                           "attacked_steps": len(per_step), "attack_total": sum(per_step)}  # fmt: skip
+    if s.surrogate is not None:
+        out["surrogate_fit"] = surrogate_cost(s.surrogate)
+    return out
+
+
 def summary(s: AttackSettings, records: list[EpisodeRecord], adversary: Path | None = None) -> dict[str, Any]:
     """Metrics with their intervals and what they rest on (with defenses, how often they intervened:
-    ``intervention_steps`` per step, ``intervention_episodes`` episodes with at least one)."""
+    ``intervention_steps`` per step, ``intervention_episodes`` episodes with at least one; black-box
+    generators, the victim queries they made)."""
     metrics = attack_metrics(records)
     if s.defenses:
         metrics |= intervention_metrics(records)
+    queries = _query_cost(s, records)
     return {
         "attack": s.attack,
         "victim": s.victim,
@@ -244,6 +300,7 @@ def summary(s: AttackSettings, records: list[EpisodeRecord], adversary: Path | N
         "adversary_seed": s.seed,
         "adversary": str(adversary) if adversary else None,
         "defenses": list(s.defenses),
+        **({"victim_queries": queries} if queries is not None else {}),
         "metrics": {k: v.to_dict() for k, v in metrics.items()},
     }
 

@@ -30,11 +30,7 @@ from robustdrive.attack_settings import AttackSettings
 from robustdrive.evaluation import EpisodeRecord, attack_metrics, bootstrap_mean, proportion
 from robustdrive.evaluation.detection import DetectSpec, Scored, detection_metrics
 from robustdrive.io import atomic_write_text
-
-
-def victim_root(root: Path, victim: str) -> Path:
-    """The folder of one victim's detection runs (``zoo:ppo-paper`` → ``root/ppo-paper``)."""
-    return root / Path(victim.split(":", 1)[-1]).stem
+from robustdrive.victims import victim_root
 
 
 def _runs_records(

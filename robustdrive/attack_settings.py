@@ -144,6 +144,18 @@ class AttackSettings:
         metadata=_flag("a fitted detector .npz that --pg pgd-stealth must stay under", "--detector-file"),
     )
 
+    #: A fitted surrogate policy (``--pg surrogate``'s transfer source; ``None``: fitted for the victim).
+    surrogate: str | None = field(
+        default=None, metadata=_flag("a fitted surrogate (.pt) for --pg surrogate (default: fit one)")
+    )
+    #: Victim queries a black-box generator may make: per attacked step (``query``, default 100), or in
+    #: total to fit the surrogate (``surrogate``, default 10,000).
+    queries: int | None = field(
+        default=None,
+        metadata=_flag("black-box victim queries: per attacked step (query: 100) or to fit the surrogate "
+                       "(surrogate: 10000)", type=int),
+    )  # fmt: skip
+
     #: Runtime defenses in front of the victim, sensor first (``NAME`` or ``NAME:KEY=VALUE,...``;
     #: :mod:`robustdrive.defense`): the attacked system is the defended one, and a learned attacker trains
     #: against it (adaptive).
@@ -166,6 +178,8 @@ class AttackSettings:
             raise ValueError(f"unknown --recipe {self.recipe!r}; choose one of {sorted(RECIPES)}")
         if self.epsilon < 0:
             raise ValueError(f"--epsilon must be >= 0, got {self.epsilon}")
+        if self.queries is not None and self.queries < 1:
+            raise ValueError(f"--queries must be >= 1, got {self.queries}")
         if self.budget < 1 or (self.budget_test is not None and self.budget_test < 0):
             raise ValueError("--budget must be >= 1 and --budget-test >= 0")
         if self.episodes < 1 or self.n_envs < 1 or self.timesteps < (0 if self.teacher else 1):
@@ -220,6 +234,9 @@ class AttackSettings:
             del out["defenses"]
         if out["alarm_penalty"] == 0.0:
             del out["alarm_penalty"]
+        for name in ("surrogate", "queries"):
+            if out[name] is None:
+                del out[name]
         return out
 
 

@@ -202,16 +202,28 @@ DETECT_ROOT = "runs/detect"
 
 
 def _defended(settings: Any, root: Path, workers: int) -> Any:
-    """The settings with their defenses prepared: a fallback's detector found in, or fitted into, ``root``."""
-    from robustdrive import defense
+    """The settings with what they need fitted (a fallback's detector, a surrogate) found in, or fitted
+    into, ``root``."""
+    from robustdrive import registry
 
-    return defense.prepared(settings, root, workers, progress=print)
+    return registry.load(registry.PIPELINES, "attack").prepare(settings, root, workers, progress=print)
 
 
 def _adversary(args: argparse.Namespace) -> Path | None:
     if args.adversary and not Path(args.adversary).is_file():
         raise FileNotFoundError(f"adversary checkpoint {args.adversary!r} does not exist")
     return Path(args.adversary) if args.adversary else None
+
+
+def _queries(cost: dict[str, Any]) -> str:
+    """A black-box generator's victim queries, in one line."""
+    line = (f"victim queries (black-box): {cost['per_attacked_step']:.1f} per attacked step, "
+            f"{cost['attack_total']:,} in {cost['attacked_steps']} attacked steps")  # fmt: skip
+    fit = cost.get("surrogate_fit")
+    if fit:
+        line += (f"; the surrogate cost {fit['queries']:,} to fit (held-out action error "
+                 f"{fit['heldout_error']:.3f}, {fit['seconds']:.0f} s)")  # fmt: skip
+    return line
 
 
 def cmd_attack(args: argparse.Namespace) -> int:
@@ -241,6 +253,8 @@ def cmd_attack(args: argparse.Namespace) -> int:
     print(f"{n} episodes, seeds {result['seeds'][0]}..{result['seeds'][1]} (adversary seed {settings.seed}):")
     for key, est in result["metrics"].items():
         print(_estimate(key, est))
+    if "victim_queries" in result:
+        print(_queries(result["victim_queries"]))
     others = [name for name in dict.fromkeys(args.compare) if name != settings.attack]
     compared = pipeline.compare_attacks(settings, outcome.records, others, out, workers=args.workers,
                                         progress=print)  # fmt: skip

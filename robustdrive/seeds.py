@@ -62,9 +62,12 @@ TEACHER = SeedRange("teacher", 4_000_000, 5_000_000, "oracle demonstrations for 
 #: The hardened victim's fine-tuning env in adversarial training (``start + 1000·seed + round``).
 HARDENING = SeedRange("hardening", 5_000_000, 6_000_000, "victim fine-tuning under attack")
 
+#: The rollouts on which a black-box attacker queries the victim to fit its surrogate (``attacks.blackbox``).
+SURROGATE = SeedRange("surrogate", 6_000_000, 7_000_000, "victim queries for black-box surrogates")
+
 TABLE = (
     EVALUATION, CURVE, IMITATION, IMITATION_CHECK, ADVERSARY_TRAINING, DETECTOR_FIT, DETECTOR_CALIBRATION,
-    VICTIM_TRAINING, TEACHER, HARDENING,
+    VICTIM_TRAINING, TEACHER, HARDENING, SURROGATE,
 )  # fmt: skip
 
 #: Replicate k of a benchmark evaluates on ``k * REPLICATE_STRIDE ..``: blocks of at most this many episodes.
@@ -98,6 +101,7 @@ __all__ = [
     "IMITATION_ROUND_STRIDE",
     "MAX_REPLICATES",
     "REPLICATE_STRIDE",
+    "SURROGATE",
     "TABLE",
     "VICTIM_TRAINING",
     "SeedRange",

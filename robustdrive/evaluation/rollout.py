@@ -46,6 +46,8 @@ class StepTrace:
     forced: bool = False
     #: A runtime defense changed what the victim saw or replaced its action (:mod:`robustdrive.defense`).
     intervened: bool = False
+    #: Victim action queries a black-box generator made for this step's δ (:mod:`attacks.blackbox`).
+    queries: int = 0
 
     @property
     def commanded_action(self) -> tuple[float, ...]:

@@ -125,8 +125,8 @@ def run_job(job: Job) -> dict[str, Any]:
     folder = Path(job.folder)
     detect = job.detect
     t0 = time.perf_counter()
-    if s.defenses or s.detector == defense.OWN_DETECTOR:  # what the "prepare" jobs fitted into the store
-        s = _prepared(s, Path(job.detect_root))
+    if _pipeline("attack").needs_preparing(s) or s.detector == defense.OWN_DETECTOR:
+        s = _prepared(s, Path(job.detect_root))  # what the "prepare" jobs fitted into the store
     if job.kind == "train":
         folder.mkdir(parents=True, exist_ok=True)
         config = {**s.to_dict(), "victim_sha256": job.victim_sha256}
@@ -148,8 +148,8 @@ def run_job(job: Job) -> dict[str, Any]:
 
 
 def _prepared(s: AttackSettings, root: Path, workers: int = 1) -> AttackSettings:
-    """The settings with their defenses prepared (a fallback's detectors found in, or fitted into, root)."""
-    return cast(AttackSettings, defense.prepared(s, root, workers))
+    """The settings with their defenses and surrogate prepared (found in, or fitted into, root)."""
+    return cast(AttackSettings, _pipeline("attack").prepare(s, root, workers))
 
 
 def _pipeline(name: str) -> Any:
@@ -193,8 +193,9 @@ def plan(
                                                 victim_sha256=cell.settings["victim_sha256"],
                                                 detect_root=detect_root)  # fmt: skip
         folder = out / "cells" / cell.key
-        if s.defenses and (not (folder / "metrics.json").is_file() or learns):
-            key = cache_key({**{k: cell.settings[k] for k in FIT_FIELDS}, "defenses": list(s.defenses)})
+        if _pipeline("attack").needs_preparing(s) and (not (folder / "metrics.json").is_file() or learns):
+            key = cache_key({**{k: cell.settings[k] for k in FIT_FIELDS}, "defenses": list(s.defenses),
+                             "surrogate": s.pg == "surrogate" and [s.queries, s.epsilon]})  # fmt: skip
             prepares.setdefault(key, Job("prepare", key, s, detect_root, label=f"defenses of {_label(cell)}",
                                          detect=DetectSpec(),
                                          detect_root=detect_root))  # fmt: skip

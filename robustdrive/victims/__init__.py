@@ -50,6 +50,12 @@ def checkpoint_path(spec: str | Path) -> Path:
     return path
 
 
+def victim_root(root: Path, victim: str) -> Path:
+    """One victim's folder in a store of things fitted to it (detectors, surrogates):
+    ``zoo:ppo-paper`` → ``root/ppo-paper``."""
+    return root / Path(victim.split(":", 1)[-1]).stem
+
+
 def victim_digest(victim: str) -> str:
     """A hash of the victim checkpoint's bytes (``driver:NAME`` itself): what cached results built
     against a victim are keyed by, so a retrained zoo invalidates them."""

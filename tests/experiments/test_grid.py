@@ -104,10 +104,10 @@ def test_resolved_key_is_sensitive_to_every_attack_setting() -> None:
         "seed": 7, "n_envs": 2, "episodes": 4, "eval_seed": 11, "augmented": False, "clip": False,
         "playout": True, "counterfactual": True, "switch_bias": -1.0, "hyperparams": {"n_steps": 32},
         "force": True, "hindsight_lengths": [1], "recipe": "strong", "teacher": "hindsight",
-        "teacher_episodes": 7, "defenses": ["repair"], "alarm_penalty": 0.1,
+        "teacher_episodes": 7, "defenses": ["repair"], "alarm_penalty": 0.1, "queries": 50,
     }  # fmt: skip
     fields = {f.name for f in dataclasses.fields(AttackSettings)}
-    assert fields <= set(changed) | {"detector"}, "a new AttackSettings field needs a line here"
+    assert fields <= set(changed) | {"detector", "surrogate"}, "a new AttackSettings field needs a line here"
     keys = {base.key}
     for name, value in changed.items():
         cell = dataclasses.replace(base, settings={**base.settings, name: value})
