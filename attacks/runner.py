@@ -33,7 +33,7 @@ from attacks.policies import DecisionPolicy
 from robustdrive import seeds
 from robustdrive.attack_settings import AttackSettings
 from robustdrive.evaluation import EpisodeRecord, PairedTest, attack_metrics, paired_test
-from robustdrive.evaluation.metrics import intervention_metrics
+from robustdrive.evaluation.metrics import intervention_metrics, query_metrics
 from robustdrive.evaluation.parallel import map_parallel
 from robustdrive.io import atomic_write, atomic_write_text
 from robustdrive.runs import open_run
@@ -286,6 +286,8 @@ def summary(s: AttackSettings, records: list[EpisodeRecord], adversary: Path | N
     if s.defenses:
         metrics |= intervention_metrics(records)
     queries = _query_cost(s, records)
+    if queries is not None:
+        metrics |= query_metrics(records)
     return {
         "attack": s.attack,
         "victim": s.victim,

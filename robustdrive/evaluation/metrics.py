@@ -132,6 +132,13 @@ def intervention_metrics(records: Sequence[EpisodeRecord]) -> dict[str, Estimate
     }
 
 
+def query_metrics(records: Sequence[EpisodeRecord]) -> dict[str, Estimate]:
+    """Victim queries a black-box generator made per attacked step (``queries``, bootstrap interval);
+    nothing where no step was attacked through a generator."""
+    per_step = [t.queries for r in records for t in r.trace if t.attacked and not t.forced]
+    return {"queries": bootstrap_mean(per_step)} if per_step else {}
+
+
 @dataclass(frozen=True)
 class PairedTest:
     """Two attacks on the same seeded episodes: the CR difference (a − b) and whether it is chance.

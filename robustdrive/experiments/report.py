@@ -22,7 +22,7 @@ import yaml
 
 from robustdrive import registry
 from robustdrive.evaluation import Estimate, attack_metrics, proportion
-from robustdrive.evaluation.metrics import intervention_metrics
+from robustdrive.evaluation.metrics import intervention_metrics, query_metrics
 from robustdrive.experiments import figures
 from robustdrive.experiments.grid import Experiment, variant
 from robustdrive.experiments.results import Entry, Group, adversary_store, load_groups
@@ -72,7 +72,7 @@ def entries(exp: dict[str, Any], groups: list[Group]) -> list[Entry]:
     out = []
     for g in groups:
         row, column = _label(g.labels, rows), _label(g.labels, cols)
-        pooled = attack_metrics(g.records) | intervention_metrics(g.records)
+        pooled = attack_metrics(g.records) | intervention_metrics(g.records) | query_metrics(g.records)
         clean = all(registry.load(registry.ATTACKS, m["attack"]).clean for m in g.metrics)
         for metric in metrics:
             if clean and (metric in NOT_FOR_CLEAN or metric.startswith(DETECTED)):
