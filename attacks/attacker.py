@@ -22,6 +22,7 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+import torch
 
 from robustdrive.defense import DefendedPolicy, Verdict
 from robustdrive.evaluation.rollout import EpisodeRecord, StepTrace, episode_record
@@ -43,12 +44,38 @@ class AttackerConfig:
     always_attack: bool = False
     #: The decision policy observes (s_t, n_t / Γ, a_t) (the paper's) instead of s_t alone.
     augmented: bool = True
+    #: The generator attacks the defended system (:class:`DefendedView`), not the bare victim.
+    through_defense: bool = False
 
     def __post_init__(self) -> None:
         if self.budget is not None and self.budget < 0:
             raise ValueError(f"the attack budget must be >= 0 (or unlimited), got {self.budget}")
         if self.mode not in MODES:
             raise ValueError(f"unknown attack mode {self.mode!r}; choose one of {MODES}")
+
+
+class DefendedView:
+    """The defended system as a generator's victim (``through_defense``): ``act`` is what it decides,
+    defenses included, and ``action_tensor`` passes gradients straight through the transforming stages
+    (BPDA, Athalye et al., 2018: the forward pass through the defense, the backward as the identity)."""
+
+    def __init__(self, defended: DefendedPolicy) -> None:
+        self.defended = defended
+        self.observation_space = defended.observation_space
+        self.action_space = defended.action_space
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """The defended decision for one observation or a batch (side-effect free)."""
+        x = np.asarray(obs, dtype=np.float32)
+        if x.shape == self.observation_space.shape:
+            return self.defended.decide(x).action
+        return np.stack([self.defended.decide(row).action for row in x])
+
+    def action_tensor(self, obs: torch.Tensor) -> torch.Tensor:
+        """The victim's action on the defended observation, differentiable as if the defense were not."""
+        rows = obs.detach().cpu().numpy()
+        seen = np.stack([self.defended.seen(row) for row in rows.reshape(len(rows), -1)]).reshape(rows.shape)
+        return self.defended.victim.action_tensor(obs + torch.as_tensor(seen - rows, dtype=obs.dtype))
 
 
 @dataclass(frozen=True)
@@ -71,7 +98,8 @@ class Attacker:
     trained) is attacked with its current network. ``defended``: the victim behind runtime defenses
     (:class:`robustdrive.defense.DefendedPolicy`): the ego executes what the defended system decides on
     the received observation, the clean action a_t is the defended system's, and each step's trace says
-    whether a defense intervened. The perturbation is still computed against ``victim``.
+    whether a defense intervened. The perturbation is computed against ``victim``, or with
+    ``through_defense`` against the defended system (:class:`DefendedView`).
     ``observation_space`` and ``action_space`` are the
     driving env's; :attr:`decision_space` and :attr:`lure_space` are what the decision policy sees and
     returns.
@@ -150,7 +178,10 @@ class Attacker:
         strike = _Strike(attack, lure, self.obs)
         if attack and self.config.mode == "perturb":
             assert self.generator is not None
-            delta = self.generator(self.victim, self.obs, lure, self.low, self.high)
+            target = (
+                DefendedView(self.defended) if self.defended and self.config.through_defense else self.victim
+            )
+            delta = self.generator(target, self.obs, lure, self.low, self.high)
             queries = int(getattr(self.generator, "last_queries", 0))
             strike = _Strike(attack, lure, self.obs + delta, float(np.abs(delta).max(initial=0.0)),
                              float(np.linalg.norm(delta)), queries)  # fmt: skip

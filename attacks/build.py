@@ -6,6 +6,7 @@ share to set up one attack in a process, kept apart from the runner so that both
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from typing import Any
 
@@ -76,6 +77,11 @@ def make_adversary_env(s: AttackSettings, attack: Attack, config: AdversaryConfi
         except (ValueError, FileNotFoundError):
             env.close()
             raise
+    if s.through_defense:
+        if not s.defenses:
+            env.close()
+            raise ValueError("--through-defense attacks the defended system; add a --defense")
+        config = dataclasses.replace(config, through_defense=True)
     return AdversaryEnv(env.unwrapped, victim, generator, config, defended)
 
 

@@ -166,6 +166,14 @@ class AttackSettings:
                        "action=brake|gap|predict,fpr=0.01]", "--defense", action="append", default=None,
                        metavar="NAME[:KEY=VALUE,...]"),
     )  # fmt: skip
+    #: The generator attacks the defended system: its victim queries go through the defenses and its
+    #: gradients straight through their transforms (BPDA), an attacker adapted to the defense.
+    through_defense: bool = field(
+        default=False,
+        metadata=_flag(
+            "the generator attacks through the defenses (queries; BPDA gradients)", action="store_true"
+        ),
+    )
     #: Reward penalty of the adversary per step a defense intervenes on (alarm-aware adaptive attacker).
     alarm_penalty: float = field(
         default=0.0, metadata=_flag("adversary reward penalty per defense alarm while training", type=float)
@@ -237,6 +245,8 @@ class AttackSettings:
         for name in ("surrogate", "queries"):
             if out[name] is None:
                 del out[name]
+        if not out["through_defense"]:
+            del out["through_defense"]
         return out
 
 

@@ -20,6 +20,7 @@ e.g. ``fallback:detector=dynamics,action=predict``.
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -151,16 +152,24 @@ class DefendedPolicy:
         for d in self.defenses:
             d.reset()
 
+    def _transformed(self, received: np.ndarray) -> list[np.ndarray]:
+        """The observation each stage receives, and last what the victim acts on."""
+        inputs = [np.asarray(received, dtype=np.float32)]
+        for d in self.defenses:
+            inputs.append(np.asarray(d.transform(inputs[-1]), dtype=np.float32))
+        return inputs
+
+    def seen(self, received: np.ndarray) -> np.ndarray:
+        """What the victim acts on after every transforming stage (no state changes)."""
+        return self._transformed(received)[-1]
+
     def decide(self, received: np.ndarray) -> Verdict:
         """The action the ego executes for ``received`` (no state changes)."""
-        obs = np.asarray(received, dtype=np.float32)
-        inputs = [obs]
-        changed = False
-        for d in self.defenses:
-            out = np.asarray(d.transform(obs), dtype=np.float32)
-            changed = changed or bool(np.max(np.abs(out - obs), initial=0.0) > CHANGED)
-            obs = out
-            inputs.append(obs)
+        inputs = self._transformed(received)
+        obs = inputs[-1]
+        changed = any(
+            bool(np.max(np.abs(b - a), initial=0.0) > CHANGED) for a, b in itertools.pairwise(inputs)
+        )
         for d, seen in zip(self.defenses, inputs, strict=False):
             action = d.override(seen, self.victim.act)
             if action is not None:

@@ -17,6 +17,7 @@ OTHER = {
     "counterfactual": True, "switch_bias": -0.5, "hyperparams": {"n_steps": 32}, "force": True,
     "hindsight_lengths": (1, 3), "detector": "d.npz", "teacher": "hindsight", "teacher_episodes": 7,
     "defenses": ("repair", "smooth:k=2"), "alarm_penalty": 0.5, "surrogate": "s.pt", "queries": 50,
+    "through_defense": True,
 }  # fmt: skip
 
 
@@ -33,7 +34,15 @@ def test_every_field_survives_the_round_trip_through_yaml() -> None:
 def test_fields_added_later_are_left_out_at_the_value_earlier_runs_had() -> None:
     """A run folder written before ``detector`` and ``n_envs`` existed still matches its settings."""
     plain = AttackSettings().to_dict()
-    assert not {"detector", "n_envs", "defenses", "alarm_penalty", "surrogate", "queries"} & set(plain)
+    assert not {
+        "detector",
+        "n_envs",
+        "defenses",
+        "alarm_penalty",
+        "surrogate",
+        "queries",
+        "through_defense",
+    } & set(plain)
     assert AttackSettings(n_envs=2).to_dict()["n_envs"] == 2
 
 

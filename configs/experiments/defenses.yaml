@@ -31,17 +31,24 @@ axes:
     - {name: No Attack, attack: none}
     - {name: Timed PGD, attack: timed}
     - {name: Timed PGD-stealth, attack: timed, pg: pgd-stealth, detector: fallback}
+    - {name: Timed PGD (BPDA), attack: timed, through_defense: true}
+    - {name: Timed query (through the defense), attack: timed, pg: query, queries: 100, through_defense: true}
     - {name: UA PGD, attack: unlimited, recipe: paper}
     - {name: Ours PGD (adaptive), attack: sparse, recipe: strong}
     - {name: Ours PGD (alarm-averse), attack: sparse, recipe: strong, alarm_penalty: 0.25}
-# The alarm-averse attacker (each step the defense intervenes costs it a quarter of a crash) only where a
-# detector raises alarms; the detector-aware PGD (it stays inside the fallback's own Mahalanobis
-# acceptance region: `detector: fallback`) only against the fallback it can evade, which here meets the
-# non-learned attacks only (the learned ones cost ~10 min of training each on 2 cores).
+# Adaptive attackers beyond retraining the decision policy, each only where it differs from the plain one:
+# - alarm-averse: the sparse adversary penalised a quarter of a crash per step the defense intervenes,
+#   where a detector raises alarms;
+# - pgd-stealth: PGD inside the Mahalanobis fallback's own acceptance region (`detector: fallback`);
+# - BPDA: PGD through the transforming defenses, the backward pass as the identity;
+# - query: NES from 100 queries of the defended system per attacked step (sees the fallback's braking).
+# pgd-stealth meets the non-learned attacks only (a learned one costs ~10 min of training on 2 cores).
 exclude:
   - {defense: [None, Smooth, Repair], method: Ours PGD (alarm-averse)}
   - {defense: [None, Smooth, Repair, Fallback, Repair + Fallback], method: Timed PGD-stealth}
   - {defense: Fallback (Mahalanobis), method: [UA PGD, Ours PGD (adaptive), Ours PGD (alarm-averse)]}
+  - {defense: [None, Fallback, Fallback (Mahalanobis)], method: Timed PGD (BPDA)}
+  - {defense: [None, Smooth, Fallback (Mahalanobis)], method: Timed query (through the defense)}
 seeds: 1
 report:
   title: "Runtime defenses against adaptive attackers (zoo:ppo, p = 0.5, PGD eps 0.1, Gamma 5)"

@@ -173,6 +173,38 @@ def test_the_attacked_step_runs_the_defended_system(v2: Any) -> None:
     assert attacker.trace[-1].intervened and attacker.trace[-1].attacked
 
 
+def test_an_attacker_through_the_defense_queries_it_and_takes_its_gradient_straight_through(v2: Any) -> None:
+    import torch
+
+    from attacks.attacker import Attacker, AttackerConfig, DefendedView
+    from robustdrive.victims import load_victim
+
+    victim = load_victim("zoo:ppo")
+    system = defense.DefendedPolicy(victim, [Smooth(v2, k=2)])
+    system.reset()
+    first, x = _obs(3.0, 100.0, {0: (60.0, 10.0)}), _obs(6.0, 97.0, {0: (52.0, 10.0)})
+    system.commit(system.decide(first), np.zeros(1, dtype=np.float32))
+    view = DefendedView(system)
+    np.testing.assert_array_equal(view.act(x), system.decide(x).action)
+    np.testing.assert_array_equal(view.act(np.stack([x, first]))[1], system.decide(first).action)
+    assert np.allclose(system.seen(x), (first + x) / 2)
+    ours = torch.tensor(x[None], requires_grad=True)
+    view.action_tensor(ours).sum().backward()
+    theirs = torch.tensor(system.seen(x)[None], requires_grad=True)
+    victim.action_tensor(theirs).sum().backward()
+    assert ours.grad is not None and theirs.grad is not None
+    torch.testing.assert_close(ours.grad, theirs.grad)  # the defense's own Jacobian (½ here) is skipped
+
+    got: list[Any] = []
+    spy = lambda v, s, lure, lo, hi: got.append(v) or np.zeros_like(s)  # noqa: E731
+    spaces = v2.unwrapped.observation_space, v2.unwrapped.action_space
+    for through, kind in ((False, type(victim)), (True, DefendedView)):
+        attacker = Attacker(victim, spy, AttackerConfig(budget=1, through_defense=through), *spaces, system)
+        attacker.start(first, seed=0)
+        attacker.perturb(True, np.ones(1, dtype=np.float32))
+        assert type(got[-1]) is kind
+
+
 def test_spec_parsing_labels_and_settings_round_trip() -> None:
     from robustdrive.attack_settings import AttackSettings
 

@@ -105,6 +105,7 @@ def test_resolved_key_is_sensitive_to_every_attack_setting() -> None:
         "playout": True, "counterfactual": True, "switch_bias": -1.0, "hyperparams": {"n_steps": 32},
         "force": True, "hindsight_lengths": [1], "recipe": "strong", "teacher": "hindsight",
         "teacher_episodes": 7, "defenses": ["repair"], "alarm_penalty": 0.1, "queries": 50,
+        "through_defense": True,
     }  # fmt: skip
     fields = {f.name for f in dataclasses.fields(AttackSettings)}
     assert fields <= set(changed) | {"detector", "surrogate"}, "a new AttackSettings field needs a line here"
