@@ -141,7 +141,11 @@ class AttackSettings:
     #: A fitted detector file (``.npz``) that a detector-aware generator (``pgd-stealth``) must stay under.
     detector: str | None = field(
         default=None,
-        metadata=_flag("a fitted detector .npz that --pg pgd-stealth must stay under", "--detector-file"),
+        metadata=_flag(
+            "a fitted detector .npz that --pg pgd-stealth must stay under (fallback: the one of the "
+            "defended system's fallback)",
+            "--detector-file",
+        ),
     )
 
     #: A fitted surrogate policy (``--pg surrogate``'s transfer source; ``None``: fitted for the victim).
