@@ -228,19 +228,21 @@ def frontier(
     if not rows:
         return None
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(6.4, 4.6))
-    for row in rows:
+    fig, ax = plt.subplots(figsize=(7.2, 4.8))
+    markers = "osD^vP*Xh<>p"
+    for i, row in enumerate(rows):  # points of close systems overlap: a legend names them, not labels
         c, w = clean[row], worst[row]
         xerr, yerr = [[w.mean - w.low], [w.high - w.mean]], [[c.mean - c.low], [c.high - c.mean]]
-        ax.errorbar(w.mean, c.mean, xerr=xerr, yerr=yerr, fmt="o", capsize=3, ecolor=CI_COLOR)
-        ax.annotate(f"{row}\n(worst: {w.column})", (w.mean, c.mean), textcoords="offset points",
-                    xytext=(6, 4), fontsize=7)  # fmt: skip
+        ax.errorbar(w.mean, c.mean, xerr=xerr, yerr=yerr, fmt=markers[i % len(markers)], capsize=3,
+                    ecolor=CI_COLOR, markersize=7, alpha=0.9, label=f"{row} (worst: {w.column})")  # fmt: skip
     ax.set_xlabel("worst-attack collision rate (lower is more robust)")
     ax.set_ylabel("clean success rate (higher costs less)")
     ax.set_xlim(0, 1.05)
     ax.set_ylim(max(0.0, min(clean[r].low for r in rows) - 0.1), 1.02)
     ax.grid(alpha=0.3)
-    ax.set_title(f"Defenses: performance against robustness ({_basis(table, 'point')})", fontsize=9)
+    ax.legend(fontsize=7, loc="lower left")
+    used = [*(clean[r] for r in rows), *(worst[r] for r in rows)]
+    ax.set_title(f"Defenses: performance against robustness ({_basis(used, 'point')})", fontsize=9)
     return _save(fig, path)
 
 

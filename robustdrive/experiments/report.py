@@ -30,6 +30,8 @@ from robustdrive.io import atomic_write_text
 
 #: Metrics that count attacks: not applicable to the clean baseline (the paper prints "-").
 NOT_FOR_CLEAN = frozenset({"ANA", "AE"})
+#: Metrics over steps, not episodes (their interval's n counts steps).
+PER_STEP = frozenset({"intervention_steps", "queries"})
 
 #: Prefix of the detection metrics: ``detected:NAME`` = attacked episodes with an alarm of detector NAME
 #: at or after the first attack, at its 5% per-episode false-alarm threshold (defenses.detect).
@@ -157,8 +159,11 @@ def markdown(exp: dict[str, Any], table: list[Entry], pending: int) -> str:
                 if has_paper:
                     line.append(e.paper_text(digits) if e else "")
             lines.append("| " + " | ".join(line) + " |")
-    n = sorted({(e.replicates, e.episodes) for e in table})
+    n = sorted({(e.replicates, e.episodes) for e in table if e.metric not in PER_STEP})
     basis = ", ".join(f"{rep} replicate(s), {eps} episodes" for rep, eps in n)
+    steps = sorted({e.metric for e in table if e.metric in PER_STEP})
+    if steps:
+        basis += f" ({', '.join(steps)}: over the steps of those episodes)"
     lines += ["", f"Each entry: mean over replicates, ± the sd over replicates (shown with two or more), "
               f"[95% interval of the pooled episodes: Wilson for SR/CR, bootstrap for AS/AR/ANA/AE]. "
               f"Rests on: {basis}."]  # fmt: skip
