@@ -196,8 +196,8 @@ def plan(
         if _pipeline("attack").needs_preparing(s) and (not (folder / "metrics.json").is_file() or learns):
             key = cache_key({**{k: cell.settings[k] for k in FIT_FIELDS}, "defenses": list(s.defenses),
                              "surrogate": s.pg == "surrogate" and [s.queries, s.epsilon]})  # fmt: skip
-            prepares.setdefault(key, Job("prepare", key, s, detect_root, label=f"defenses of {_label(cell)}",
-                                         detect=DetectSpec(),
+            label = f"the fits (detectors, surrogate) of {_label(cell)}"
+            prepares.setdefault(key, Job("prepare", key, s, detect_root, label=label, detect=DetectSpec(),
                                          detect_root=detect_root))  # fmt: skip
         detects = _detects(exp.detect, s.attack)
         if not (folder / "metrics.json").is_file() or (detects and not (folder / "detection.json").is_file()):
@@ -334,7 +334,7 @@ def run_benchmark(
             state["cells"] += 1
         elapsed = time.perf_counter() - t0
         eta = elapsed * (cost_total - state["cost"]) / max(state["cost"], 1.0)
-        what = {"train": "trained the adversary of", "fit": "fitted the", "prepare": "prepared the",
+        what = {"train": "trained the adversary of", "fit": "fitted the", "prepare": "prepared",
                 "cell": "evaluated"}[job.kind]  # fmt: skip
         say(f"[{state['jobs']}/{jobs_total} jobs, {state['cells']}/{total} cells] {what} {job.label} "
             f"in {result['seconds']:.0f} s; elapsed {_duration(elapsed)}, ETA {_duration(eta)}")  # fmt: skip
