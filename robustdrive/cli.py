@@ -199,6 +199,7 @@ def _attack_settings(args: argparse.Namespace) -> Any:
 
 #: Where fitted detectors are kept per victim (``robustdrive detect --out``'s default), for defenses too.
 DETECT_ROOT = "runs/detect"
+DETECT_ROOT_HELP = "where fitted detectors (a fallback's) and surrogates (--pg surrogate) are kept"
 
 
 def _defended(settings: Any, root: Path, workers: int) -> Any:
@@ -500,7 +501,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="a runtime defense in front of the victim (repeat for a chain, sensor first): repair, smooth, "
         "fallback (its detector fitted into --detect-root)",
     )  # fmt: skip
-    p.add_argument("--detect-root", default=DETECT_ROOT, help="where a fallback defense's detectors are kept")
+    p.add_argument("--detect-root", default=DETECT_ROOT, help=DETECT_ROOT_HELP)
     p.set_defaults(func=cmd_evaluate)
 
     p = sub.add_parser(
@@ -512,7 +513,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_attack_flags(p)
     p.add_argument("--workers", type=int, default=2, help="evaluation processes (one SUMO each)")
     p.add_argument("--out", help="run folder (default: runs/attacks/<victim>__<attack>__...)")
-    p.add_argument("--detect-root", default=DETECT_ROOT, help="where a fallback defense's detectors are kept")
+    p.add_argument("--detect-root", default=DETECT_ROOT, help=DETECT_ROOT_HELP)
     p.add_argument("--json", help="also write the metrics here")
     p.add_argument("--record", type=int, default=0, metavar="K", help="draw the first K episodes as PNGs")
     p.add_argument(
