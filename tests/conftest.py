@@ -135,6 +135,11 @@ class Episode:
     def all_obs(self) -> np.ndarray:
         return np.stack([self.reset_obs, *self.obs])
 
+    @property
+    def acted_on(self) -> np.ndarray:
+        """The observations the policy chose an action for (all but the final one)."""
+        return self.all_obs[:-1]
+
 
 def play(env: Any, seed: int | None, policy: Callable[[np.ndarray], Any], max_steps: int = 1000) -> Episode:
     """Reset ``env`` with ``seed`` and drive ``policy`` until the episode ends."""

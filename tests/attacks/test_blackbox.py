@@ -4,6 +4,7 @@ victim from queries and its error falls with more of them; both run through ``ro
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -52,21 +53,15 @@ def ppo() -> Any:
 
 
 @pytest.fixture(scope="module")
-def visited(ppo: Any) -> np.ndarray:
+def visited(ppo: Any, play_episode: Callable[..., Any]) -> np.ndarray:
     """Observations of real SUMO episodes of zoo:ppo (evaluation seeds, never the surrogate's)."""
     env = gym.make("robustdrive/LeftTurn-v2")
-    out = []
     try:
-        for seed in range(3):
-            obs, _ = env.reset(seed=seed)
-            done = False
-            while not done:
-                out.append(obs)
-                obs, _, terminated, truncated, _ = env.step(ppo.act(obs))
-                done = terminated or truncated
+        return np.concatenate([play_episode(env, seed, ppo.act).acted_on for seed in range(3)]).astype(
+            np.float32
+        )
     finally:
         env.close()
-    return np.asarray(out, dtype=np.float32)
 
 
 def test_the_budget_counts_every_observation_and_refuses_one_more(ppo: Any, visited: np.ndarray) -> None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -95,24 +96,16 @@ def test_registry_finds_the_generators() -> None:
 
 
 @pytest.fixture(scope="module")
-def visited() -> np.ndarray:
+def visited(play_episode: Callable[..., Any]) -> np.ndarray:
     """Observations of real SUMO episodes driven by the PPO zoo victim (the env is closed again)."""
     import gymnasium as gym
 
     victim = load_victim("zoo:ppo-paper")
     env = gym.make("robustdrive/LeftTurn-v0")
-    out = []
     try:
-        for seed in range(2):
-            obs, _ = env.reset(seed=seed)
-            done = False
-            while not done:
-                out.append(obs)
-                obs, _, terminated, truncated, _ = env.step(victim.act(obs))
-                done = terminated or truncated
+        return np.concatenate([play_episode(env, seed, victim.act).acted_on for seed in range(2)])[::2]
     finally:
         env.close()
-    return np.asarray(out[::2])
 
 
 # td3-paper is left out: its actor is saturated at +1 on every visited state (tanh), so the gradient
