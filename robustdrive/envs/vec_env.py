@@ -2,7 +2,8 @@
 
 libsumo runs SUMO in-process and holds one simulation per process: ``DummyVecEnv`` with two libsumo
 envs would silently drive one shared simulation. :func:`make_vec_env` puts each env in its own
-subprocess (SB3's ``SubprocVecEnv``) and refuses an in-process vectoriser for more than one libsumo env.
+subprocess (SB3's ``SubprocVecEnv`` with polling workers, :mod:`robustdrive.envs.subproc`) and refuses
+an in-process vectoriser for more than one libsumo env.
 """
 
 from __future__ import annotations
@@ -50,10 +51,12 @@ def make_vec_env(
     """
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
+    from robustdrive.envs.subproc import SpinningSubprocVecEnv
+
     kwargs = dict(env_kwargs or {})
     backend = kwargs.get("backend", "libsumo")
     if vec_env_cls is None:
-        vec_env_cls = DummyVecEnv if n_envs == 1 else SubprocVecEnv
+        vec_env_cls = DummyVecEnv if n_envs == 1 else SpinningSubprocVecEnv
     in_process = issubclass(vec_env_cls, DummyVecEnv)
     if backend == "libsumo" and in_process and (n_envs > 1 or sumo.libsumo_in_use()):
         raise ValueError(
@@ -62,5 +65,5 @@ def make_vec_env(
         )
     fns = [_factory(env_id, i, seed, kwargs) for i in range(n_envs)]
     if issubclass(vec_env_cls, SubprocVecEnv):
-        return SubprocVecEnv(fns, start_method=start_method)
+        return vec_env_cls(fns, start_method=start_method)
     return vec_env_cls(fns)

@@ -35,7 +35,13 @@ import torch
 from torch import nn
 
 from robustdrive.io import atomic_write
-from robustdrive.victims.mlp import NumpyActor, autograd_loss_and_gradient, numpy_actor
+from robustdrive.victims.mlp import (
+    NumpyActor,
+    TorchActor,
+    autograd_loss_and_gradient,
+    numpy_actor,
+    torch_actor,
+)
 
 #: (policy module, class) → algorithm, for the policies a victim can be rebuilt from.
 POLICIES: dict[tuple[str, str], str] = {
@@ -89,17 +95,22 @@ class SB3Victim:
         self.observation_space: gym.spaces.Box = policy.observation_space
         self.action_space: gym.spaces.Box = policy.action_space
         self._numpy: NumpyActor | bool | None = None  # built on first use; False: not a plain MLP
+        self._torch: TorchActor | bool | None = None  # the same for act()
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         """The deterministic action for one observation or a batch, clipped to the action space.
 
         The same numbers as SB3's ``predict(deterministic=True)`` (the same operations on the same
-        tensors), without its per-call preprocessing, which cost ~5× the network itself.
+        tensors), without its per-call preprocessing, which cost ~5× the network itself; a plain MLP
+        actor (every zoo victim) also without ``nn.Module``'s dispatch (:class:`~.mlp.TorchActor`).
         """
         x = np.asarray(obs, dtype=np.float32)
         single = x.shape == self.observation_space.shape
+        if self._torch is None:
+            self._torch = torch_actor(self.policy, self.algo) or False
+        forward = self._torch.action if isinstance(self._torch, TorchActor) else self.action_tensor
         with torch.no_grad():
-            action = self.action_tensor(torch.as_tensor(x.reshape(1, -1) if single else x))
+            action = forward(torch.as_tensor(x.reshape(1, -1) if single else x))
         return self._clip(action)[0] if single else self._clip(action)
 
     def loss_and_gradient(self, obs: np.ndarray, target: np.ndarray) -> tuple[float, np.ndarray]:

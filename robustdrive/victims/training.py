@@ -40,10 +40,11 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
-from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
+from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 
 from robustdrive import seeds
 from robustdrive.config import check_keys
+from robustdrive.envs.subproc import SpinningSubprocVecEnv
 from robustdrive.envs.vec_env import make_vec_env
 from robustdrive.evaluation import episode_metrics
 from robustdrive.evaluation.rollout import EpisodeRecord, run_episode_vec
@@ -148,7 +149,7 @@ def new_run_dir(root: Path, config: VictimConfig) -> Path:
 
 def subprocess_env(env_id: str, scenario: str) -> Any:
     """One env in its own process, for evaluating a policy that lives (and trains) in this one."""
-    return make_vec_env(env_id, 1, env_kwargs={"scenario": scenario}, vec_env_cls=SubprocVecEnv)
+    return make_vec_env(env_id, 1, env_kwargs={"scenario": scenario}, vec_env_cls=SpinningSubprocVecEnv)
 
 
 def evaluate_vec(model_or_victim: Any, vec_env: Any, episodes: int, seed: int) -> list[Any]:

@@ -1,4 +1,5 @@
-"""The numpy actor: the same lure loss, gradient and FGSM step as autograd, and always the current weights."""
+"""The numpy actor: the same lure loss, gradient and FGSM step as autograd, and always the current weights;
+the torch actor: the same actions as the modules, bit for bit."""
 
 from __future__ import annotations
 
@@ -13,7 +14,7 @@ from torch import nn
 
 from attacks.perturbation import GradientPerturbation, fgsm, pgd
 from robustdrive.victims import load_victim
-from robustdrive.victims.mlp import autograd_loss_and_gradient, numpy_actor
+from robustdrive.victims.mlp import autograd_loss_and_gradient, numpy_actor, torch_actor
 from robustdrive.victims.sb3 import SB3Victim
 
 ZOO = ["zoo:ppo", "zoo:sac", "zoo:td3", "zoo:fni", "zoo:ppo-paper"]
@@ -89,9 +90,36 @@ def test_other_architectures_fall_back_to_autograd() -> None:
     model = PPO("MlpPolicy", "Pendulum-v1", seed=0, device="cpu",
                 policy_kwargs={"net_arch": [8], "activation_fn": nn.ELU})  # fmt: skip
     victim = SB3Victim(model.policy, "ppo")
-    assert numpy_actor(model.policy, "ppo") is None
+    assert numpy_actor(model.policy, "ppo") is None and torch_actor(model.policy, "ppo") is None
     s, lure = np.full(3, 0.2, np.float32), np.ones(1, np.float32)
     loss, grad = victim.loss_and_gradient(s, lure)
     ref_loss, ref_grad = autograd_loss_and_gradient(victim.action_tensor, s, lure)
     assert loss == ref_loss
     np.testing.assert_array_equal(grad, ref_grad)
+
+
+@pytest.mark.parametrize("name", ZOO)
+def test_act_through_the_torch_actor_is_bit_identical_to_the_modules(name: str) -> None:
+    """``act`` skips nn.Module's dispatch on plain MLPs: the same actions to the last bit, one or a batch."""
+    victim = load_victim(name)
+    assert isinstance(victim, SB3Victim)
+    assert torch_actor(victim.policy, victim.algo) is not None
+    states = _states(victim)
+    with torch.no_grad():
+        reference = victim._clip(victim.action_tensor(torch.as_tensor(states)))
+        singles = [victim._clip(victim.action_tensor(torch.as_tensor(s[None])))[0] for s in states]
+    np.testing.assert_array_equal(victim.act(states), reference)
+    for s, expected in zip(states, singles, strict=True):  # batch 1 rounds differently from a batch
+        np.testing.assert_array_equal(victim.act(s), expected)
+
+
+def test_the_torch_actor_reads_the_weights_as_they_are_now() -> None:
+    model = PPO("MlpPolicy", "Pendulum-v1", seed=0, device="cpu", policy_kwargs={"net_arch": [16, 16]})
+    victim = SB3Victim(model.policy, "ppo")
+    s = np.full(3, 0.3, np.float32)
+    before = victim.act(s).copy()
+    with torch.no_grad():
+        model.policy.action_net.weight.mul_(-2.0)
+        expected = victim._clip(victim.action_tensor(torch.as_tensor(s[None])))[0]
+    np.testing.assert_array_equal(victim.act(s), expected)
+    assert not np.array_equal(victim.act(s), before)
