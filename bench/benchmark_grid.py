@@ -1,8 +1,10 @@
 """Experiment-grid cost: wall time of a small grid with 1 and 2 workers (the scaling), the cost of one
 adversary training and one cell evaluation, and the projected wall time of ``table1.yaml`` (target
-≤ 15 minutes for one seed on 2 cores). A benchmark script, not a test.
+≤ 15 minutes for one seed on 2 cores). With ``--ray`` also the same grid on a local Ray instance with 2
+workers (``--executor ray``): its overhead against the local pool, and what the full grid of
+``--cluster-grid`` would take on N nodes of 2 workers each. A benchmark script, not a test.
 
-    python bench/benchmark_grid.py [--timesteps 12000] [--episodes 100] [--json PATH]
+    python bench/benchmark_grid.py [--timesteps 12000] [--episodes 100] [--ray] [--json PATH]
 
 The grid: zoo:ppo-paper under no attack, RA (FGSM) and the sparse adversary (FGSM), p = 0.5. Each
 worker count runs it from scratch in a fresh temporary folder.
@@ -19,6 +21,8 @@ from pathlib import Path
 from typing import Any
 
 TARGET_TABLE1_MIN = 15.0
+#: Replicates of the grid that ``--ray`` prices on a cluster (a learned result rests on 3).
+REPLICATES = 3
 
 
 def _grid(timesteps: int, episodes: int) -> dict[str, Any]:
@@ -32,17 +36,37 @@ def _grid(timesteps: int, episodes: int) -> dict[str, Any]:
     }  # fmt: skip
 
 
-def _run(workers: int, timesteps: int, episodes: int) -> dict[str, Any]:
+def _run(workers: int, timesteps: int, episodes: int, executor: str = "local") -> dict[str, Any]:
     from robustdrive.experiments import Experiment, run_benchmark
 
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp)
         t0 = time.perf_counter()
-        run_benchmark(Experiment.from_dict(_grid(timesteps, episodes)), out, workers=workers)
+        exp = Experiment.from_dict(_grid(timesteps, episodes))
+        run_benchmark(exp, out, workers=workers, executor=executor)
         wall = time.perf_counter() - t0
         train = [json.loads(p.read_text())["seconds"] for p in out.glob("adversaries/*/train.json")]
         evals = [json.loads(p.read_text())["seconds"] for p in out.glob("cells/*/timing.json")]
-    return {"workers": workers, "wall_s": wall, "train_s": train, "eval_s": sorted(evals)}
+    return {"workers": workers, "executor": executor, "wall_s": wall, "train_s": train,
+            "eval_s": sorted(evals)}  # fmt: skip
+
+
+def _cluster_rows(grid: str, train: float, evaluate: float, ray_overhead: float) -> list[tuple[str, ...]]:
+    """The full grid on N nodes of 2 Ray workers: its jobs (3 replicates) at this machine's per-job cost,
+    spread over 2N workers, trainings before evaluations, times the overhead Ray measured here."""
+    from robustdrive.experiments import Experiment
+    from robustdrive.experiments.runner import plan
+
+    with tempfile.TemporaryDirectory() as tmp:
+        _cells, trainings, evaluations = plan(Experiment.load(Path(grid)), Path(tmp), REPLICATES)
+    n_train = sum(j.kind == "train" for j in trainings)
+    rows = [(f"{Path(grid).name}: jobs", f"{n_train} + {len(evaluations)}",
+             f"adversaries + cells, {REPLICATES} replicates")]  # fmt: skip
+    for nodes in (1, 4, 16):
+        workers = 2 * nodes
+        wall = (-(-n_train // workers) * train + -(-len(evaluations) // workers) * evaluate) * ray_overhead
+        rows.append((f"  on {nodes} node(s) x 2 Ray workers", f"{wall / 60:.1f} min", "extrapolated"))
+    return rows
 
 
 def main() -> None:
@@ -50,6 +74,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--timesteps", type=int, default=12_000, help="adversary training steps")
     parser.add_argument("--episodes", type=int, default=100, help="evaluation episodes a cell")
+    parser.add_argument("--ray", action="store_true", help="also run the grid on a local Ray instance")
+    parser.add_argument("--cluster-grid", default="configs/experiments/table1.yaml",
+                        help="the grid whose cluster cost --ray extrapolates")  # fmt: skip
     parser.add_argument("--json", help="also write the figures here")
     args = parser.parse_args()
     os.environ.setdefault("OMP_NUM_THREADS", "1")
@@ -68,6 +95,13 @@ def main() -> None:
         ("one cell evaluation (1 worker)", f"{evaluate:.1f} s", f"{args.episodes} episodes, mean of 4 cells"),
         ("table1.yaml projected, 2 workers", f"{projected:.1f} min", f"target <= {TARGET_TABLE1_MIN:g} min"),
     ]  # fmt: skip
+    if args.ray:
+        ray = _run(2, args.timesteps, args.episodes, executor="ray")
+        runs.append(ray)
+        overhead = ray["wall_s"] / two["wall_s"]
+        rows.append(("grid wall time, 2 Ray workers", f"{ray['wall_s']:.0f} s",
+                     f"{overhead:.2f}x the local pool"))  # fmt: skip
+        rows += _cluster_rows(args.cluster_grid, train, evaluate, overhead)
     width = max(len(r[0]) for r in rows)
     for name, value, note in rows:
         print(f"{name:<{width}}  {value:>9}  {note}")
