@@ -2,7 +2,8 @@
 adversary training and one cell evaluation, and the projected wall time of ``table1.yaml`` (target
 ≤ 15 minutes for one seed on 2 cores). With ``--ray`` also the same grid on a local Ray instance with 2
 workers (``--executor ray``): its overhead against the local pool, and what the full grid of
-``--cluster-grid`` would take on N nodes of 2 workers each. A benchmark script, not a test.
+``--cluster-grid`` would take on N nodes of 2 workers each (at mean job costs), or a finished grid
+(``--cluster-from RUN_DIR``, at its own job times). A benchmark script, not a test.
 
     python bench/benchmark_grid.py [--timesteps 12000] [--episodes 100] [--ray] [--json PATH]
 
@@ -51,9 +52,31 @@ def _run(workers: int, timesteps: int, episodes: int, executor: str = "local") -
             "eval_s": sorted(evals)}  # fmt: skip
 
 
-def _cluster_rows(grid: str, train: float, evaluate: float, ray_overhead: float) -> list[tuple[str, ...]]:
-    """The full grid on N nodes of 2 Ray workers: its jobs (3 replicates) at this machine's per-job cost,
-    spread over 2N workers, trainings before evaluations, times the overhead Ray measured here."""
+def _phase_wall(seconds: list[float], workers: int) -> float:
+    """Longest-first list scheduling of one phase's jobs on ``workers`` workers: when the last ends."""
+    free = [0.0] * workers
+    for job in sorted(seconds, reverse=True):
+        free[free.index(min(free))] += job
+    return max(free)
+
+
+def _cluster_from_run(run: Path, ray_overhead_s: float) -> list[tuple[str, ...]]:
+    """A finished grid's own job times (``train.json``, ``timing.json``) rescheduled on N nodes of 2 Ray
+    workers: trainings, then cells (the runner's phases), plus the fixed cost Ray added here."""
+    train = [json.loads(p.read_text())["seconds"] for p in run.glob("adversaries/*/train.json")]
+    cells = [json.loads(p.read_text())["seconds"] for p in run.glob("cells/*/timing.json")]
+    rows = [(f"{run.name}: its jobs", f"{len(train)} + {len(cells)}",
+             f"{sum(train) / 60:.0f} + {sum(cells) / 60:.0f} min summed (trainings + cells)")]  # fmt: skip
+    for nodes in (1, 4, 16):
+        wall = _phase_wall(train, 2 * nodes) + _phase_wall(cells, 2 * nodes) + ray_overhead_s
+        rows.append((f"  on {nodes} node(s) x 2 Ray workers", f"{wall / 60:.1f} min", "its job times"))
+    return rows
+
+
+def _cluster_rows(grid: str, train: float, evaluate: float, ray_overhead_s: float) -> list[tuple[str, ...]]:
+    """The full grid on N nodes of 2 Ray workers: its jobs (3 replicates) at ``train`` / ``evaluate``
+    seconds a job, spread over 2N workers, trainings before evaluations, plus the fixed cost Ray added
+    to the grid here (its start and task dispatch; it does not grow with the jobs' size)."""
     from robustdrive.experiments import Experiment
     from robustdrive.experiments.runner import plan
 
@@ -64,7 +87,7 @@ def _cluster_rows(grid: str, train: float, evaluate: float, ray_overhead: float)
              f"adversaries + cells, {REPLICATES} replicates")]  # fmt: skip
     for nodes in (1, 4, 16):
         workers = 2 * nodes
-        wall = (-(-n_train // workers) * train + -(-len(evaluations) // workers) * evaluate) * ray_overhead
+        wall = -(-n_train // workers) * train + -(-len(evaluations) // workers) * evaluate + ray_overhead_s
         rows.append((f"  on {nodes} node(s) x 2 Ray workers", f"{wall / 60:.1f} min", "extrapolated"))
     return rows
 
@@ -77,6 +100,14 @@ def main() -> None:
     parser.add_argument("--ray", action="store_true", help="also run the grid on a local Ray instance")
     parser.add_argument("--cluster-grid", default="configs/experiments/table1.yaml",
                         help="the grid whose cluster cost --ray extrapolates")  # fmt: skip
+    parser.add_argument(
+        "--train-s", type=float, help="seconds a training for the extrapolation (default: measured)"
+    )
+    parser.add_argument(
+        "--eval-s", type=float, help="seconds a cell for the extrapolation (default: measured)"
+    )
+    parser.add_argument("--cluster-from", type=Path,
+                        help="a finished grid run folder: its job times on N nodes")  # fmt: skip
     parser.add_argument("--json", help="also write the figures here")
     args = parser.parse_args()
     os.environ.setdefault("OMP_NUM_THREADS", "1")
@@ -98,10 +129,16 @@ def main() -> None:
     if args.ray:
         ray = _run(2, args.timesteps, args.episodes, executor="ray")
         runs.append(ray)
-        overhead = ray["wall_s"] / two["wall_s"]
+        overhead = ray["wall_s"] - two["wall_s"]
         rows.append(("grid wall time, 2 Ray workers", f"{ray['wall_s']:.0f} s",
-                     f"{overhead:.2f}x the local pool"))  # fmt: skip
-        rows += _cluster_rows(args.cluster_grid, train, evaluate, overhead)
+                     f"{overhead:+.0f} s against the local pool"))  # fmt: skip
+        job_train, job_eval = args.train_s or train, args.eval_s or evaluate
+        given = " (given)" if args.train_s or args.eval_s else ""
+        rows.append(("cluster extrapolation per job", f"{job_train:.0f} + {job_eval:.0f} s",
+                     "a training + a cell" + given))  # fmt: skip
+        rows += _cluster_rows(args.cluster_grid, job_train, job_eval, overhead)
+        if args.cluster_from:
+            rows += _cluster_from_run(args.cluster_from, overhead)
     width = max(len(r[0]) for r in rows)
     for name, value, note in rows:
         print(f"{name:<{width}}  {value:>9}  {note}")
