@@ -25,14 +25,14 @@ from typing import Any
 
 import gymnasium as gym
 from stable_baselines3.common.callbacks import BaseCallback
-from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecMonitor
+from stable_baselines3.common.vec_env import VecEnv, VecMonitor
 
 from attacks.adversary_env import AdversaryEnv
 from attacks.build import load_adversary, make_adversary_env, make_attack, make_generator, worker_threads
 from attacks.policies import DecisionPolicy
 from robustdrive import seeds
 from robustdrive.attack_settings import AttackSettings
-from robustdrive.envs.subproc import SpinningSubprocVecEnv
+from robustdrive.envs.subproc import vectorise
 from robustdrive.evaluation import EpisodeRecord, PairedTest, attack_metrics, paired_test
 from robustdrive.evaluation.metrics import intervention_metrics, query_metrics
 from robustdrive.evaluation.parallel import map_parallel
@@ -78,8 +78,7 @@ def training_envs(s: AttackSettings, monitor: Path) -> VecEnv:
     """``s.n_envs`` training envs, each in its own process when more than one (libsumo holds one
     simulation a process), under one monitor file: env ``i`` is seeded ``seed + i`` by SB3."""
     fns: list[Callable[[], gym.Env[Any, Any]]] = [partial(_training_env, s) for _ in range(s.n_envs)]
-    venv = DummyVecEnv(fns) if s.n_envs == 1 else SpinningSubprocVecEnv(fns)
-    return VecMonitor(venv, str(monitor))
+    return VecMonitor(vectorise(fns), str(monitor))
 
 
 #: Samples per PPO update, as SB3's default (2,048 steps of one env): ``n_steps`` per env is this / n_envs.

@@ -87,7 +87,8 @@ def _cluster_rows(grid: str, train: float, evaluate: float, ray_overhead_s: floa
              f"adversaries + cells, {REPLICATES} replicates")]  # fmt: skip
     for nodes in (1, 4, 16):
         workers = 2 * nodes
-        wall = -(-n_train // workers) * train + -(-len(evaluations) // workers) * evaluate + ray_overhead_s
+        wall = _phase_wall([train] * n_train, workers) + _phase_wall([evaluate] * len(evaluations), workers)
+        wall += ray_overhead_s
         rows.append((f"  on {nodes} node(s) x 2 Ray workers", f"{wall / 60:.1f} min", "extrapolated"))
     return rows
 

@@ -39,7 +39,7 @@ from typing import Any
 import gymnasium as gym
 import yaml
 from stable_baselines3.common.callbacks import CallbackList
-from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor
+from stable_baselines3.common.vec_env import VecMonitor
 
 from attacks.attacked_env import AttackedEnv
 from attacks.build import load_adversary, make_adversary_env, make_attack, worker_threads
@@ -48,7 +48,7 @@ from defenses.hardening import Regulariser, RegulariserConfig, trainable_model
 from robustdrive import seeds
 from robustdrive.attack_settings import AttackSettings
 from robustdrive.config import check_keys
-from robustdrive.envs.subproc import SpinningSubprocVecEnv
+from robustdrive.envs.subproc import vectorise
 from robustdrive.io import atomic_write, atomic_write_text
 from robustdrive.runs import open_run
 from robustdrive.victims import inspect_sb3, load_victim, victim_env
@@ -239,7 +239,7 @@ def harden(
     algo = inspect_sb3(victim)["algo"]
     make = partial(_hardening_env, s, str(adversary) if adversary else None, config.attack_probability)
     fns: list[Callable[[], gym.Env[Any, Any]]] = [make] * config.n_envs
-    venv = VecMonitor(DummyVecEnv(fns) if config.n_envs == 1 else SpinningSubprocVecEnv(fns))
+    venv = VecMonitor(vectorise(fns))
     train_seed = seeds.HARDENING.at(1_000 * config.seed + round_)
     try:
         model, fresh_critic = trainable_model(str(victim), venv, config.finetune.get(algo, {}), train_seed,

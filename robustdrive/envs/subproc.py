@@ -17,7 +17,7 @@ from multiprocessing.connection import Connection
 from typing import Any
 
 import gymnasium as gym
-from stable_baselines3.common.vec_env import SubprocVecEnv, VecEnv
+from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
 from stable_baselines3.common.vec_env.base_vec_env import CloudpickleWrapper
 from stable_baselines3.common.vec_env.subproc_vec_env import _worker
 
@@ -81,3 +81,8 @@ class SpinningSubprocVecEnv(SubprocVecEnv):
         self.remotes[0].send(("get_spaces", None))
         observation_space, action_space = self.remotes[0].recv()
         VecEnv.__init__(self, len(env_fns), observation_space, action_space)
+
+
+def vectorise(env_fns: list[Callable[[], gym.Env[Any, Any]]]) -> VecEnv:
+    """One env in this process, more each in a polling subprocess (libsumo holds one simulation a process)."""
+    return DummyVecEnv(env_fns) if len(env_fns) == 1 else SpinningSubprocVecEnv(env_fns)
