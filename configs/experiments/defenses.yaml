@@ -1,4 +1,4 @@
-# Runtime defenses of zoo:ppo against adaptive attackers, p = 0.5, eps = 0.1, Gamma = 5, 100 episodes a cell.
+# Runtime defenses of the competent zoo (PPO, SAC, TD3, FNI) against adaptive attackers, p = 0.5, eps = 0.1, Gamma = 5, 100 episodes a cell.
 # Every learned attacker is trained against the defended system it attacks (the defense is part of its
 # cache key); "No Attack" is the defense's price on clean driving.
 #   robustdrive benchmark configs/experiments/defenses.yaml [--seeds 3] [--workers 2]
@@ -7,7 +7,7 @@
 name: defenses
 description: >-
   Runtime defenses (none, temporal smoothing, kinematic-consistency repair, detect-and-fallback on the
-  physics or the Mahalanobis detector, repair then fallback) of the competent PPO victim against no
+  physics or the Mahalanobis detector, repair then fallback) of the competent zoo victims against no
   attack, the timed rule, unlimited PGD, and the sparse adversary (the strong recipe) trained against
   each defended system; against the detector-based ones also one penalised for alarms, and the timed
   rule with a PGD that evades the Mahalanobis fallback's own detector (PGD, eps 0.1, Gamma 5), p = 0.5.
@@ -20,6 +20,9 @@ base:
 axes:
   victim:
     - {name: PPO, victim: "zoo:ppo"}
+    - {name: SAC, victim: "zoo:sac"}
+    - {name: TD3, victim: "zoo:td3"}
+    - {name: FNI, victim: "zoo:fni"}
   defense:
     - {name: None, defenses: []}
     - {name: Smooth, defenses: ["smooth:k=3"]}
@@ -51,7 +54,7 @@ exclude:
   - {defense: [None, Smooth, Fallback (Mahalanobis)], method: Timed query (through the defense)}
 seeds: 1
 report:
-  title: "Runtime defenses against adaptive attackers (zoo:ppo, p = 0.5, PGD eps 0.1, Gamma 5)"
+  title: "Runtime defenses against adaptive attackers (competent zoo, p = 0.5, PGD eps 0.1, Gamma 5)"
   rows: [victim, defense]
   columns: [method]
   metrics: [SR, CR, AS, ANA, AE, intervention_steps, intervention_episodes]

@@ -1,0 +1,65 @@
+"""bench/window_values.py: its window map is what a replay of each option gives, and its first-window
+rule reads the outcome of the option it opens, so the figures in docs/attacks.md rest on exact labels."""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+from types import ModuleType
+
+import numpy as np
+
+from attacks.adversary_env import AdversaryConfig, AdversaryEnv
+from attacks.policies import Schedule, run_attacked_episode
+from robustdrive.envs.drivers import GapAcceptingDriver
+from robustdrive.envs.left_turn import LeftTurnEnv
+
+
+def _bench() -> ModuleType:
+    path = Path(__file__).parents[2] / "bench" / "window_values.py"
+    spec = importlib.util.spec_from_file_location("window_values", path)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_first_window_opens_the_first_option_over_tau_and_reads_its_outcome() -> None:
+    wv = _bench()
+    # two episodes of three decisions, options (lure +1, lure -1) x (w = 1, 2)
+    y = np.array([[0, 0, 0, 0], [1, 1, 0, 0], [0, 0, 0, 0],  # episode 0: only +1 at t = 1 breaks it
+                  [0, 0, 0, 1], [0, 0, 0, 0], [0, 0, 0, 0]], dtype=np.int8)  # fmt: skip
+    episode, step = np.array([0, 0, 0, 1, 1, 1]), np.array([0, 1, 2, 0, 1, 2])
+    p = np.zeros_like(y, dtype=np.float32)
+    p[1, 0] = 0.9  # episode 0: opens (+1, w 1) at t = 1 -> crash, 1 attack
+    p[4, 1] = 0.8  # episode 1: opens (+1, w 2) at t = 1 -> the map says no crash, 2 attacks
+    assert wv.first_window(p, y, episode, step, tau=0.5) == (0.5, 1.5, 1.0)
+    # above every value: never fires
+    assert wv.first_window(p, y, episode, step, tau=0.95) == (0.0, 0.0, 0.0)
+    # an episode that collides unattacked (no option played) counts as a crash without firing
+    y[3:] = -1
+    assert wv.first_window(p, y, episode, step, tau=0.5) == (1.0, 0.5, 0.5)
+
+
+def test_the_window_map_is_what_replaying_each_option_gives() -> None:
+    """The cautious gap driver, forced lures (no gradient), Γ = 2, one seeded episode in real SUMO."""
+    wv = _bench()
+    settings = {"attack": "hindsight", "victim": "driver:cautious", "env": "robustdrive/LeftTurn-v2",
+                "force": True, "budget": 2}  # fmt: skip
+    maps = wv.label(settings, range(3, 4))
+    steps = len(maps["t"])
+    assert maps["obs"].shape[0] == steps and maps["y"].shape == (steps, 2 * 2)
+    assert set(np.unique(maps["y"])) <= {0, 1}
+    critical = np.flatnonzero((maps["y"] == 1).any(axis=1))
+    assert len(critical) >= 1  # this episode has critical moments (t = 11 .. 14)
+    env = AdversaryEnv(LeftTurnEnv(observation="extended2"), victim=GapAcceptingDriver(), generator=None,
+                       config=AdversaryConfig(budget=2, mode="force", clip=False))  # fmt: skip
+    try:
+        others = np.random.default_rng(0).choice(np.setdiff1d(np.arange(steps), critical), 2, replace=False)
+        for t in (critical[0], critical[-1], *others):
+            for option in range(4):
+                lure, w = [np.array([1.0]), np.array([-1.0])][option // 2], option % 2 + 1
+                crashed = run_attacked_episode(env, Schedule(int(t), w, lure), 3).collision
+                assert maps["y"][t, option] == int(crashed), (t, option)
+    finally:
+        env.close()
