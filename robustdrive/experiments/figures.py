@@ -218,7 +218,12 @@ def _density_panel(
 def frontier(
     exp: dict[str, Any], groups: list[Group], table: list[Entry], run: Path, path: Path
 ) -> Path | None:
-    """Clean SR against worst-attack CR, one point per defended system, with both intervals."""
+    """Clean SR against worst-attack CR, one point per defended system, with both intervals.
+
+    Rows named ``"VICTIM / DEFENSE"`` (a grid over victims and defenses) get one panel per victim, each
+    defense the same colour and marker in every panel; the legends sit beside the panels, clear of the
+    points (costly defenses lie low and left, where a legend inside would hide them).
+    """
     clean = {e.row: e for e in table if e.column == "No Attack" and e.metric == "SR"}
     worst: dict[str, Entry] = {}
     for e in (e for e in table if e.metric == "CR" and e.column != "No Attack"):
@@ -227,22 +232,33 @@ def frontier(
     rows = [r for r in clean if r in worst]
     if not rows:
         return None
+    split = {r: (r.split(" / ", 1) if " / " in r else ["", r]) for r in rows}
+    panels = list(dict.fromkeys(split[r][0] for r in rows))
+    if len(panels) == 1:  # one victim: a single panel, every row named in full
+        split = {r: ["", r] for r in rows}
+        panels = [""]
+    systems = list(dict.fromkeys(split[r][1] for r in rows))
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(7.2, 4.8))
+    fig, axes = plt.subplots(len(panels), 1, figsize=(9.0, 3.6 * len(panels)), squeeze=False, sharex=True)
     markers = "osD^vP*Xh<>p"
-    for i, row in enumerate(rows):  # points of close systems overlap: a legend names them, not labels
-        c, w = clean[row], worst[row]
-        xerr, yerr = [[w.mean - w.low], [w.high - w.mean]], [[c.mean - c.low], [c.high - c.mean]]
-        ax.errorbar(w.mean, c.mean, xerr=xerr, yerr=yerr, fmt=markers[i % len(markers)], capsize=3,
-                    ecolor=CI_COLOR, markersize=7, alpha=0.9, label=f"{row} (worst: {w.column})")  # fmt: skip
-    ax.set_xlabel("worst-attack collision rate (lower is more robust)")
-    ax.set_ylabel("clean success rate (higher costs less)")
-    ax.set_xlim(0, 1.05)
-    ax.set_ylim(max(0.0, min(clean[r].low for r in rows) - 0.1), 1.02)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, loc="lower left")
+    low = max(0.0, min(clean[r].low for r in rows) - 0.1)
+    for ax, panel in zip(axes[:, 0], panels, strict=True):
+        for row in (r for r in rows if split[r][0] == panel):
+            c, w = clean[row], worst[row]
+            k = systems.index(split[row][1])
+            xerr, yerr = [[w.mean - w.low], [w.high - w.mean]], [[c.mean - c.low], [c.high - c.mean]]
+            ax.errorbar(w.mean, c.mean, xerr=xerr, yerr=yerr, fmt=markers[k % len(markers)],
+                        color=f"C{k % 10}", capsize=3, ecolor=CI_COLOR, markersize=7, alpha=0.9,
+                        label=f"{split[row][1]} (worst: {w.column})")  # fmt: skip
+        ax.set_ylabel("clean success rate\n(higher costs less)")
+        ax.set_xlim(0, 1.05)
+        ax.set_ylim(low, 1.02)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5), title=panel or None,
+                  title_fontsize=8)  # fmt: skip
+    axes[-1, 0].set_xlabel("worst-attack collision rate (lower is more robust)")
     used = [*(clean[r] for r in rows), *(worst[r] for r in rows)]
-    ax.set_title(f"Defenses: performance against robustness ({_basis(used, 'point')})", fontsize=9)
+    axes[0, 0].set_title(f"Defenses: performance against robustness ({_basis(used, 'point')})", fontsize=9)
     return _save(fig, path)
 
 

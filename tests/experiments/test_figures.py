@@ -139,6 +139,31 @@ def test_density_draws_a_bar_per_attack_and_flow_in_a_panel_per_victim(
         np.testing.assert_allclose(_ticks(ax), [(x, 0.6) for x, _ in bars])
 
 
+def test_frontier_draws_a_panel_per_victim_with_each_defense_in_one_colour_and_its_worst_attack(
+    tmp_path: Path, saved_figures: list[Any], drawn_png: Callable[[Any], Any]
+) -> None:
+    """Rows "VICTIM / DEFENSE": a panel per victim; each point at (worst CR over the attacks, clean SR)."""
+    sr = {("PPO", "None"): 0.94, ("PPO", "Repair"): 0.93, ("SAC", "None"): 0.95, ("SAC", "Repair"): 0.6}
+    cr = {"None": {"Timed": 0.4, "UA": 0.3}, "Repair": {"Timed": 0.2, "UA": 0.5}}
+    table = [_entry(f"{v} / {d}", "No Attack", "SR", x) for (v, d), x in sr.items()]
+    table += [_entry(f"{v} / {d}", a, "CR", x + (0.05 if v == "SAC" else 0.0))
+              for v in ("PPO", "SAC") for d, attacks in cr.items() for a, x in attacks.items()]  # fmt: skip
+    _shows_series(drawn_png(_draw("frontier", table, tmp_path, tmp_path / "frontier.png")), series=2)
+    (fig,) = saved_figures
+    assert [ax.get_legend().get_title().get_text() for ax in fig.axes] == ["PPO", "SAC"]
+    colours = {}
+    for ax, v in zip(fig.axes, ("PPO", "SAC"), strict=True):
+        series = [c for c in ax.containers if isinstance(c, ErrorbarContainer)]
+        assert [c.get_label() for c in series] == ["None (worst: Timed)", "Repair (worst: UA)"]
+        for (line, *_), d in zip(series, cr, strict=True):
+            worst = max(cr[d].values()) + (0.05 if v == "SAC" else 0.0)
+            np.testing.assert_allclose(
+                [*_floats(line.get_xdata()), *_floats(line.get_ydata())], [worst, sr[v, d]]
+            )
+            assert colours.setdefault(d, line.get_color()) == line.get_color()  # the same defense, one colour
+    assert colours["None"] != colours["Repair"]
+
+
 def test_fig4_draws_one_curve_per_adversary_from_monitor_files(
     tmp_path: Path, saved_figures: list[Any], drawn_png: Callable[[Any], Any]
 ) -> None:
