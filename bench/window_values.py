@@ -20,7 +20,7 @@ is a lower bound of its real one). The script prints, on the labelled episodes:
 If the in-sample figure reaches the ceiling and the held-out one stays at the rule's level, the moments
 are in the observation of the episodes seen but do not generalise to new ones at this data size.
 
-    python bench/window_values.py --victim zoo:ppo --episodes 85 --workers 2 --out runs/bench/window-values
+    python bench/window_values.py --victim zoo:ppo --episodes 200 --workers 2 --out runs/bench/window-values
 
 Labels are kept per chunk of episodes in ``--out`` (an interrupted run resumes). Labelling costs
 ≈ 2Γ × T replays an episode (≈ 27 core-seconds on zoo:ppo here).
@@ -144,7 +144,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--pg", default="pgd")
     parser.add_argument("--epsilon", type=float, default=0.1)
     parser.add_argument("--budget", type=int, default=5, help="Γ: the longest window")
-    parser.add_argument("--episodes", type=int, default=85)
+    parser.add_argument("--episodes", type=int, default=200)
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--folds", type=int, default=4)
     parser.add_argument("--out", type=Path, default=Path("runs/bench/window-values"))
