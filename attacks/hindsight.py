@@ -34,6 +34,11 @@ log = logging.getLogger(__name__)
 Key = tuple[tuple[int, int], ...]
 
 
+def window(start: int, length: int, corner: int) -> Key:
+    """The contiguous schedule: steps ``start .. start + length - 1``, each with lure ``corner``."""
+    return tuple((t, corner) for t in range(start, start + length))
+
+
 def corners(space: Any) -> list[np.ndarray]:
     """The lures the oracle tries: the corners of the action box (high first: ±1 here)."""
     return [
@@ -138,8 +143,7 @@ class Hindsight(Attack):
     def windows(length: int, replays: Replays) -> list[Key]:
         """Every window of ``length`` steps that starts in the clean episode, with each lure: by start."""
         lures = range(len(replays.corners))
-        return [tuple((t, c) for t in range(start, start + length))
-                for start in range(replays.clean.steps) for c in lures]  # fmt: skip
+        return [window(start, length, c) for start in range(replays.clean.steps) for c in lures]
 
 
 class HindsightGreedy(Hindsight):

@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from attacks.hindsight import Hindsight, Replays
+from attacks.hindsight import Hindsight, Replays, window
 from attacks.policies import DecisionPolicy, NoAttack, Schedule, run_attacked_episode
 from robustdrive import seeds
 from robustdrive.attack_settings import AttackSettings
@@ -113,7 +113,7 @@ def critical_window(env: Any, seed: int, budget: int) -> Schedule | None:
         return None
 
     def crashes(start: int, length: int, c: int) -> bool:
-        return replays.run(tuple((t, c) for t in range(start, start + length))).collision
+        return replays.run(window(start, length, c)).collision
 
     for length in dict.fromkeys((1, budget)):
         for start, c in itertools.product(range(replays.clean.steps), range(len(replays.corners))):

@@ -29,6 +29,7 @@ Labels are kept per chunk of episodes in ``--out`` (an interrupted run resumes).
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import os
 from functools import partial
@@ -46,7 +47,7 @@ def label(settings: dict[str, Any], chunk: range) -> dict[str, np.ndarray]:
     (−1: not played, the episode collides unattacked), episode seeds and decision indices."""
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     from attacks.build import make_adversary_env
-    from attacks.hindsight import Hindsight, Replays
+    from attacks.hindsight import Hindsight, Replays, window
     from robustdrive.attack_settings import AttackSettings
 
     s = AttackSettings.from_dict(settings)
@@ -59,10 +60,10 @@ def label(settings: dict[str, Any], chunk: range) -> dict[str, np.ndarray]:
             replays = Replays(env, seed)
             clean = replays.clean
             y = np.full((clean.steps, len(replays.corners), budget), -1, np.int8)
-            for t, c in ((t, c) for t in range(clean.steps) if not clean.collision
-                         for c in range(len(replays.corners))):  # fmt: skip
+            options = itertools.product(range(clean.steps), range(len(replays.corners)))
+            for t, c in () if clean.collision else options:  # a clean collision needs no attack: all −1
                 for w in range(1, budget + 1):
-                    record = replays.run(tuple((k, c) for k in range(t, t + w)))
+                    record = replays.run(window(t, w, c))
                     y[t, c, w - 1] = record.collision
                     if record.steps <= t + w:  # the episode ended inside the window: longer ones end so too
                         y[t, c, w:] = record.collision

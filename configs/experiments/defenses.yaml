@@ -1,4 +1,5 @@
-# Runtime defenses of the competent zoo (PPO, SAC, TD3, FNI) against adaptive attackers, p = 0.5, eps = 0.1, Gamma = 5, 100 episodes a cell.
+# Runtime defenses of the competent zoo (PPO, SAC, TD3, FNI) against adaptive attackers, p = 0.5,
+# eps = 0.1, Gamma = 5, 100 episodes a cell.
 # Every learned attacker is trained against the defended system it attacks (the defense is part of its
 # cache key); "No Attack" is the defense's price on clean driving.
 #   robustdrive benchmark configs/experiments/defenses.yaml [--seeds 3] [--workers 2]
