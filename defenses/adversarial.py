@@ -96,6 +96,9 @@ class LoopConfig:
     pg: str = "pgd"
     epsilon: float = 0.1
     budget: int = 5
+    #: A curriculum: the training ε of rounds 1, 2, ... (attacker and hardening; the last one repeats).
+    #: Empty: every round trains at ``epsilon``. The evaluation always attacks at ``epsilon``.
+    train_epsilon: tuple[float, ...] = ()
     #: The attacker the victim trains against: AttackSettings fields (``attack``: sparse by default).
     adversary: dict[str, Any] = field(default_factory=lambda: {"attack": "sparse", "recipe": "strong"})
     #: Warm-start each round's attacker from the previous round's.
@@ -123,6 +126,10 @@ class LoopConfig:
             raise ValueError("victim_steps and n_envs must be >= 1, warmup_steps >= 0")
         if not 0.0 <= self.attack_probability <= 1.0:
             raise ValueError(f"attack_probability must be in [0, 1], got {self.attack_probability}")
+        if any(not e > 0 for e in (self.epsilon, *self.train_epsilon)):
+            raise ValueError(
+                f"epsilon and train_epsilon must be > 0, got {self.epsilon} and {list(self.train_epsilon)}"
+            )
         unknown = sorted(set(self.finetune) - set(ALGOS))
         if unknown:
             raise ValueError(f"finetune names unknown algorithms {unknown}; known: {list(ALGOS)}")
@@ -135,7 +142,15 @@ class LoopConfig:
     def from_dict(cls, data: dict[str, Any]) -> LoopConfig:
         """From plain data (YAML), failing loudly on unknown keys."""
         check_keys(cls, data, "adversarial-training config")
+        if "train_epsilon" in data:
+            data = {**data, "train_epsilon": tuple(float(e) for e in data["train_epsilon"] or ())}
         return cls(**data)
+
+    def epsilon_at(self, round_: int) -> float:
+        """The ε round ``round_`` (1, 2, ...) trains at."""
+        if not self.train_epsilon:
+            return self.epsilon
+        return self.train_epsilon[min(round_, len(self.train_epsilon)) - 1]
 
     def regulariser_config(self) -> RegulariserConfig:
         """The regulariser's settings."""
@@ -212,7 +227,8 @@ def _settings(config: LoopConfig, victim: str, env: str, values: dict[str, Any])
 def attacker_settings(config: LoopConfig, victim: str, env: str, round_: int) -> AttackSettings:
     """The attacker the victim trains against in round ``round_``."""
     seed = ATTACKER_SEED_STRIDE * config.seed + round_
-    return _settings(config, victim, env, {**config.adversary, "seed": seed})
+    values = {"epsilon": config.epsilon_at(round_), **config.adversary, "seed": seed}
+    return _settings(config, victim, env, values)
 
 
 def _hardening_env(s: AttackSettings, adversary: str | None, attack_probability: float) -> gym.Env[Any, Any]:
@@ -245,7 +261,7 @@ def harden(
         model, fresh_critic = trainable_model(str(victim), venv, config.finetune.get(algo, {}), train_seed,
                                               str(out / "tb"))  # fmt: skip
         venv.seed(train_seed)
-        regulariser = Regulariser(config.regulariser_config(), algo, load_victim(reference), config.epsilon,
+        regulariser = Regulariser(config.regulariser_config(), algo, load_victim(reference), s.epsilon,
                                   s.pgd_steps, seed=train_seed)  # fmt: skip
         hooks = [
             regulariser,
@@ -308,7 +324,12 @@ def adversarial_train(
     start = checkpoint_path(victim)
     if inspect_sb3(start)["algo"] not in ALGOS:
         raise ValueError(f"{victim} is not a PPO/SAC/TD3/FNI checkpoint")
-    open_run(out, {"victim": victim, "env": env, **dataclasses.asdict(config)}, command)
+    settings = dataclasses.asdict(config)
+    # a run without a curriculum keeps the settings file it had before the key existed (so it resumes)
+    settings["train_epsilon"] = list(config.train_epsilon)
+    if not config.train_epsilon:
+        del settings["train_epsilon"]
+    open_run(out, {"victim": victim, "env": env, **settings}, command)
     v0 = out / "round-00" / "victim.zip"
     if not v0.is_file():
         v0.parent.mkdir(parents=True, exist_ok=True)
@@ -350,13 +371,14 @@ def _round(config: LoopConfig, out: Path, env: str, k: int, say: Say) -> dict[st
             prev = out / f"round-{k - 1:02d}" / "adversary" / "adversary.zip"
             init = prev if config.warm_start and prev.is_file() else None
             say(f"round {k}: training the {s.attack} attacker against {victim.parent.name}'s victim "
-                f"({s.timesteps:,} steps, seed {s.seed}{', warm-started' if init else ''})")  # fmt: skip
+                f"({s.timesteps:,} steps, seed {s.seed}, eps {s.epsilon:g}"
+                f"{', warm-started' if init else ''})")  # fmt: skip
             train_adversary(s, here / "adversary", progress=say, init=init)
     attack_seconds = time.perf_counter() - t0
     hardened = here / "victim.zip"
     if not hardened.is_file():
         say(f"round {k}: hardening against it ({config.victim_steps:,} victim steps, "
-            f"{config.attack_probability:.0%} of episodes attacked)")  # fmt: skip
+            f"{config.attack_probability:.0%} of episodes attacked, eps {s.epsilon:g})")  # fmt: skip
         (here / "victim").mkdir(parents=True, exist_ok=True)
         harden(config, full if full.is_file() else victim, out / "round-00" / "victim.zip", s, adversary,
                here / "victim", hardened, k)  # fmt: skip

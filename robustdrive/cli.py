@@ -323,7 +323,7 @@ def cmd_adversarial_train(args: argparse.Namespace) -> int:
     from robustdrive import registry
 
     loop = registry.load(registry.PIPELINES, "adversarial-train")  # the module defenses.adversarial
-    flags = ("rounds", "victim_steps", "budget", "pg", "seed", "n_envs", "epsilon")
+    flags = ("rounds", "victim_steps", "budget", "pg", "seed", "n_envs", "epsilon", "train_epsilon")
     overrides = {k: getattr(args, k) for k in flags}
     if args.adversary_steps is not None:
         overrides["adversary"] = {"timesteps": args.adversary_steps}
@@ -333,8 +333,10 @@ def cmd_adversarial_train(args: argparse.Namespace) -> int:
     env = victim_env(args.victim)  # an unknown victim fails here, before anything is printed or written
     name = Path(args.victim.split(":", 1)[-1]).stem
     out = Path(args.out) if args.out else Path("runs/adversarial") / f"{name}__s{config.seed}"
+    train_eps = ", ".join(f"{e:g}" for e in config.train_epsilon)
+    curriculum = f" (training eps {train_eps})" if train_eps else ""
     print(f"adversarial training of {args.victim} ({env}): {config.rounds} rounds, {config.pg} eps "
-          f"{config.epsilon:g} budget {config.budget}, run folder {out} "
+          f"{config.epsilon:g}{curriculum} budget {config.budget}, run folder {out} "
           "(rerun the same command to resume)")  # fmt: skip
     try:
         summary = loop.adversarial_train(config, args.victim, out, say=print,
@@ -595,6 +597,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--budget", type=int, default=None, help="Γ, attacks an episode")
     p.add_argument("--pg", default=None, help="perturbation generator (fgsm, pgd)")
     p.add_argument("--epsilon", type=float, default=None, help="L-inf radius in observation units")
+    p.add_argument(
+        "--train-epsilon", type=float, nargs="+", default=None, metavar="E",
+        help="a curriculum: the training eps of rounds 1, 2, ... (the last repeats); evaluation stays at "
+        "--epsilon",
+    )  # fmt: skip
     p.add_argument("--seed", type=int, default=None, help="training seed")
     p.add_argument("--n-envs", type=int, default=None, help="env processes (one SUMO each)")
     p.add_argument("--out", help="run folder (default: runs/adversarial/<victim>__s<seed>)")

@@ -195,6 +195,20 @@ def test_adversary_steps_override_only_that_key_of_the_attacker() -> None:
     assert changed.adversary == {**ours.adversary, "timesteps": 512}
 
 
+def test_an_epsilon_curriculum_trains_each_round_at_its_epsilon_and_evaluates_at_the_target() -> None:
+    from defenses.adversarial import _settings, attacker_settings, load_loop_config
+
+    config = load_loop_config("timed", train_epsilon=[0.02, 0.05, 0.1], epsilon=0.1)
+    env = "robustdrive/LeftTurn-v2"
+    trained = [attacker_settings(config, "zoo:ppo", env, k).epsilon for k in (1, 2, 3, 4)]
+    assert trained == [0.02, 0.05, 0.1, 0.1]  # the last one repeats
+    assert _settings(config, "zoo:ppo", "robustdrive/LeftTurn-v2", {"attack": "timed"}).epsilon == 0.1
+    plain = load_loop_config("timed", epsilon=0.05)
+    assert attacker_settings(plain, "zoo:ppo", "robustdrive/LeftTurn-v2", 2).epsilon == 0.05
+    with pytest.raises(ValueError, match="train_epsilon must be > 0"):
+        load_loop_config(train_epsilon=[0.02, 0.0])
+
+
 def test_a_config_with_an_unknown_key_is_a_one_line_error(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
