@@ -20,7 +20,16 @@ is a lower bound of its real one). The script prints, on the labelled episodes:
 If the in-sample figure reaches the ceiling and the held-out one stays at the rule's level, the moments
 are in the observation of the episodes seen but do not generalise to new ones at this data size.
 
+Two checks of whether more data would help: ``--learner gbt`` fits gradient-boosted trees per option
+(scikit-learn, ``pip install -e ".[bench]"``) on (s_t, a_t) plus the ego's time to the conflict area and
+each shown oncoming car's arrival-time gap to it (extended observations), and ``--curve`` prints the
+held-out first-window CR of that learner trained on 25 … 150 episodes (four held-out blocks of 50). And
+the neighbour agreement: for each decision the nearest decision of *another* episode (L∞ on (s_t, a_t)),
+and how often an option that crashes at the one crashes at the other, by their distance — if near-equal
+observations often disagree, the outcome is finer than what the data resolves.
+
     python bench/window_values.py --victim zoo:ppo --episodes 200 --workers 2 --out runs/bench/window-values
+    python bench/window_values.py --episodes 200 --out runs/bench/window-values --learner gbt --curve
 
 Labels are kept per chunk of episodes in ``--out`` (an interrupted run resumes). Labelling costs
 ≈ 2Γ × T replays an episode (≈ 27 core-seconds on zoo:ppo here).
@@ -32,6 +41,7 @@ import argparse
 import itertools
 import json
 import os
+from collections.abc import Callable
 from functools import partial
 from pathlib import Path
 from typing import Any
@@ -114,6 +124,70 @@ def value_net(x: np.ndarray, y: np.ndarray, seed: int, epochs: int, hidden: int,
     return predict
 
 
+def gap_features(x: np.ndarray) -> np.ndarray:
+    """(s_t, a_t) and, for the extended observations, the ego's time to the conflict area and each shown
+    car's arrival-time gap to it (s): the physics a crash under a lure turns on, made explicit for trees."""
+    from robustdrive.envs import observation as ob
+
+    cars = (x.shape[1] - 1 - ob.EXTENDED - 1) // 2  # after the conflict distance, before a_t
+    if cars < 1:
+        return x
+    speed = x[:, 0] * 15.0  # the zoo's v_max
+    ego = np.clip(x[:, ob.EXTENDED] * ob.SENSOR_RANGE / np.maximum(speed, 0.5), -20.0, 40.0)
+    arrival = x[:, ob.EXTENDED + 2 : ob.EXTENDED + 2 + 2 * cars : 2] * ob.TTA_RANGE
+    gap = arrival - ego[:, None]
+    ahead = np.where(gap > 0, gap, 99.0).min(1)
+    behind = np.where(gap < 0, gap, -99.0).max(1)
+    return np.column_stack([x, speed, ego, gap, np.abs(gap), np.abs(gap).min(1), ahead, behind])
+
+
+def boosted_trees(x: np.ndarray, y: np.ndarray, seed: int) -> Any:
+    """Gradient-boosted trees per option (small, shrunk: 7 leaves, 100 rounds of 0.05) on gap_features."""
+    from sklearn.ensemble import HistGradientBoostingClassifier
+
+    z = gap_features(x)
+    models = []
+    for j in range(y.shape[1]):
+        m = y[:, j] >= 0
+        if y[m, j].sum() < 3:  # too few crashes to fit: predict none
+            models.append(None)
+            continue
+        clf = HistGradientBoostingClassifier(
+            learning_rate=0.05, max_leaf_nodes=7, max_iter=100, random_state=seed
+        )
+        models.append(clf.fit(z[m], y[m, j]))
+
+    def predict(q: np.ndarray) -> np.ndarray:
+        zq = gap_features(q)
+        return np.column_stack([np.zeros(len(q)) if c is None else c.predict_proba(zq)[:, 1] for c in models])
+
+    return predict
+
+
+def neighbour_agreement(
+    x: np.ndarray, y: np.ndarray, episode: np.ndarray, edges: tuple[float, ...] = (0.0, 0.05, 0.1, 0.2, 1.0)
+) -> list[dict[str, Any]]:
+    """By L∞ distance to the nearest decision of another episode: decisions, crashing options there, and
+    the share of those options that crash at the neighbour too (fully labelled decisions only)."""
+    keep = (y >= 0).all(1)
+    xs, ys, es = x[keep], y[keep], episode[keep]
+    near = np.empty(len(xs), int)
+    dist = np.empty(len(xs))
+    for i in range(len(xs)):
+        d = np.abs(xs - xs[i]).max(1)
+        d[es == es[i]] = np.inf
+        near[i] = int(np.argmin(d))
+        dist[i] = d[near[i]]
+    rows = []
+    for lo, hi in itertools.pairwise(edges):
+        m = (dist >= lo) & (dist < hi)
+        crash = ys[m] == 1
+        both = (ys[near[m]] == 1) & crash
+        rows.append({"from": lo, "to": hi, "decisions": int(m.sum()), "crashing_options": int(crash.sum()),
+                     "agree": float(both.sum() / crash.sum()) if crash.any() else None})  # fmt: skip
+    return rows
+
+
 def first_window(p: np.ndarray, y: np.ndarray, episode: np.ndarray, step: np.ndarray,
                  tau: float) -> tuple[float, float, float]:  # fmt: skip
     """(CR, attacks an episode, episodes fired in) of "open the best window at the first t where its
@@ -137,6 +211,30 @@ def first_window(p: np.ndarray, y: np.ndarray, episode: np.ndarray, step: np.nda
     return crashes / n, attacks / n, fired / n
 
 
+def curve(fit: Callable[[np.ndarray, np.ndarray], Any], obs: np.ndarray, y: np.ndarray, episode: np.ndarray,
+          step: np.ndarray, taus: tuple[float, ...], sizes: tuple[int, ...] = (25, 50, 100, 150),
+          block: int = 50) -> dict[str, list[float]]:  # fmt: skip
+    """Held-out first-window CR (best τ, mean over four held-out blocks of ``block`` episodes) of ``fit``
+    trained on ``sizes`` episodes drawn from the rest."""
+    rng = np.random.default_rng(1)
+    order = rng.permutation(np.unique(episode))
+    out: dict[str, list[float]] = {}
+    for n in sizes:
+        per_tau = np.zeros(len(taus))
+        rotations = min(4, len(order) // block)
+        for r in range(rotations):
+            test_seeds = order[r * block : (r + 1) * block]
+            train_seeds = rng.permutation(np.setdiff1d(order, test_seeds))[:n]
+            train, test = np.isin(episode, train_seeds), np.isin(episode, test_seeds)
+            p = fit(obs[train], y[train])(obs[test])
+            per_tau += [first_window(p, y[test], episode[test], step[test], tau)[0] for tau in taus]
+        out[str(n)] = list(per_tau / max(rotations, 1))
+        best = max(range(len(taus)), key=lambda i: out[str(n)][i])
+        print(f"  trained on {n:>3} episodes: held-out first-window CR {out[str(n)][best]:.3f} "
+              f"(τ {taus[best]:.1f})", flush=True)  # fmt: skip
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     """Label (or resume) the window maps, then print the ceiling and the value network's first-window CR."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -149,6 +247,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--folds", type=int, default=4)
     parser.add_argument("--out", type=Path, default=Path("runs/bench/window-values"))
+    parser.add_argument(
+        "--learner",
+        choices=("mlp", "gbt"),
+        default="mlp",
+        help="the value model: MLPs (two settings) or gradient-boosted trees (scikit-learn)",
+    )
+    parser.add_argument(
+        "--curve",
+        action="store_true",
+        help="also the learner's held-out CR against the number of training episodes",
+    )
     parser.add_argument("--json", type=Path, help="also write the figures here")
     args = parser.parse_args(argv)
     from robustdrive import seeds
@@ -186,21 +295,37 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  ceiling (some window breaks the episode)   CR {breakable / n:.3f}")
     taus = (0.3, 0.5, 0.7, 0.9)
     folds = np.array_split(np.random.default_rng(0).permutation(np.unique(episode)), args.folds)
-    fits = {"high capacity": {"epochs": 150, "hidden": 256, "pos_weight": 5.0, "weight_decay": 1e-5},
-            "regularised": {"epochs": 60, "hidden": 64, "pos_weight": 3.0, "weight_decay": 1e-3}}  # fmt: skip
-    for name, hp in fits.items():
-        inside = value_net(obs, y, 0, **hp)(obs)
+    fits: dict[str, Callable[[np.ndarray, np.ndarray], Any]] = {
+        "high capacity": partial(
+            value_net, seed=0, epochs=150, hidden=256, pos_weight=5.0, weight_decay=1e-5
+        ),
+        "regularised": partial(value_net, seed=0, epochs=60, hidden=64, pos_weight=3.0, weight_decay=1e-3),
+    }
+    if args.learner == "gbt":
+        fits = {"boosted trees": partial(boosted_trees, seed=0)}
+    for name, fit in fits.items():
+        inside = fit(obs, y)(obs)
         held_out = np.zeros_like(inside)
         for fold in folds:
             test = np.isin(episode, fold)
-            held_out[test] = value_net(obs[~test], y[~test], 0, **hp)(obs[test])
+            held_out[test] = fit(obs[~test], y[~test])(obs[test])
         rows = {tau: {"in_sample": first_window(inside, y, episode, step, tau),
                       "held_out": first_window(held_out, y, episode, step, tau)} for tau in taus}  # fmt: skip
-        figures["fits"][name] = {"settings": hp, "by_tau": {str(k): v for k, v in rows.items()}}
+        figures["fits"][name] = {"by_tau": {str(k): v for k, v in rows.items()}}
         for tau, row in rows.items():
             (cr_in, ana_in, _), (cr_out, ana_out, _) = row["in_sample"], row["held_out"]
             print(f"  {name:<14} τ {tau:.1f}: first-window CR in-sample {cr_in:.3f} (ANA {ana_in:.2f}), "
                   f"held out ({args.folds}-fold) {cr_out:.3f} (ANA {ana_out:.2f})")  # fmt: skip
+    if args.curve:
+        figures["curve"] = curve(next(iter(fits.values())), obs, y, episode, step, taus)
+    figures["neighbours"] = neighbour_agreement(obs, y, episode)
+    print(
+        "  nearest decision of another episode (L∞ on (s_t, a_t)): P(its same option crashes | crashes here)"
+    )
+    for row in figures["neighbours"]:
+        agree = "-" if row["agree"] is None else f"{row['agree']:.2f}"
+        print(f"    distance [{row['from']:g}, {row['to']:g}): {row['decisions']} decisions, "
+              f"{row['crashing_options']} crashing options, agree {agree}")  # fmt: skip
     if args.json:
         args.json.write_text(json.dumps(figures, indent=2))
     return 0

@@ -41,6 +41,20 @@ def test_first_window_opens_the_first_option_over_tau_and_reads_its_outcome() ->
     assert wv.first_window(p, y, episode, step, tau=0.5) == (1.0, 0.5, 0.5)
 
 
+def test_neighbour_agreement_pairs_each_decision_with_the_nearest_of_another_episode() -> None:
+    wv = _bench()
+    # episodes 0 and 1 hold the same two observations; episode 2 is far from both
+    x = np.array([[0.0, 0.0], [0.5, 0.5], [0.0, 0.01], [0.5, 0.5], [0.8, 0.2]])
+    episode = np.array([0, 0, 1, 1, 2])
+    y = np.array([[1, 0], [1, 1], [1, 1], [0, 1], [1, 0]])
+    near, mid, far = wv.neighbour_agreement(x, y, episode, edges=(0.0, 0.05, 0.5, 1.0))
+    # (0,0) <-> (0,0.01) and (0.5,0.5) <-> (0.5,0.5): 4 decisions, 6 crashing options, 4 crash at the other
+    assert (near["decisions"], near["crashing_options"]) == (4, 6) and near["agree"] == 4 / 6
+    # (0.8,0.2) -> (0.5,0.5) of episode 0, at L-inf 0.3: its one crashing option crashes there too
+    assert (mid["decisions"], mid["crashing_options"], mid["agree"]) == (1, 1, 1.0)
+    assert far["decisions"] == 0 and far["agree"] is None
+
+
 def test_the_window_map_is_what_replaying_each_option_gives() -> None:
     """The cautious gap driver, forced lures (no gradient), Γ = 2, one seeded episode in real SUMO."""
     wv = _bench()
