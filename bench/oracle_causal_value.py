@@ -9,7 +9,13 @@ times, each with the oracle's window and once without it. The share of redrawn f
 crash under the window is what choosing that moment was worth without knowing the future; the share
 that crash without it is what the moment would have given anyway.
 
-    python bench/oracle_causal_value.py RUN_DIR [--futures 8] [--workers 2]
+    python bench/oracle_causal_value.py RUN_DIR [--futures 8] [--workers 2] [--redraw future|pgd]
+
+With ``--redraw pgd`` the traffic's future is kept and the perturbation's randomness is redrawn instead:
+at the window's start the generator is reseeded (PGD's random start, the only random part of the attack),
+so the window perturbs the same states from other starts. The share that still crash is how much the
+oracle's choice owed to the one draw it was searched with: it tries ≈ 150 options an episode and keeps
+the first that crashes, so a draw-sensitive option that happened to crash is kept.
 
 ``RUN_DIR`` is a hindsight run folder (its ``config.yaml`` and ``records.json``). Prints the oracle's
 CR, the causal estimate ``(clean collisions + Σ P(crash | window, new future)) / episodes`` with a
@@ -40,8 +46,11 @@ def _window(record: dict[str, Any]) -> tuple[int, int, np.ndarray]:
     return steps[0]["step"], len(steps), np.asarray(steps[0]["lure"], dtype=np.float32)
 
 
-def _futures(settings: dict[str, Any], futures: int, records: list[dict[str, Any]]) -> list[list[bool]]:
-    """Per broken episode: crashes under the window, then without it, in each redrawn future."""
+def _futures(
+    settings: dict[str, Any], futures: int, redraw: str, records: list[dict[str, Any]]
+) -> list[list[bool]]:
+    """Per broken episode: crashes under the window, then without it, in each redraw (of the future or of
+    the perturbation's random start)."""
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     import torch
 
@@ -66,7 +75,10 @@ def _futures(settings: dict[str, Any], futures: int, records: list[dict[str, Any
                     done = False
                     while not done:
                         if int(info["step"]) == start:
-                            env.env.resample_future(future_seed(r["seed"], j))
+                            if redraw == "future":
+                                env.env.resample_future(future_seed(r["seed"], j))
+                            else:
+                                env.generator.seed(future_seed(r["seed"], j))
                         obs, _, terminated, truncated, info = env.step(policy.decide(obs, info))
                         done = terminated or truncated
                     crashes.append(bool(info["collision"]))
@@ -82,6 +94,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("run", type=Path, help="a hindsight run folder")
     parser.add_argument("--futures", type=int, default=8, help="redrawn futures per broken episode")
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument(
+        "--redraw",
+        choices=("future", "pgd"),
+        default="future",
+        help="redrawn at the window's start: the traffic's future or PGD's random start",
+    )
     parser.add_argument("--json", type=Path, help="also write the figures here")
     args = parser.parse_args(argv)
     from robustdrive.evaluation.parallel import map_parallel
@@ -95,7 +113,7 @@ def main(argv: list[str] | None = None) -> int:
     n, k = len(records), args.futures
     chunks = [broken[i : i + 5] for i in range(0, len(broken), 5)]
     results: dict[int, list[list[bool]]] = {}
-    map_parallel(partial(_futures, settings, k), chunks, args.workers,
+    map_parallel(partial(_futures, settings, k, args.redraw), chunks, args.workers,
                  lambda c, res: results.__setitem__(chunks.index(c), res))  # fmt: skip
     crashes = np.asarray([row for i in sorted(results) for row in results[i]], dtype=np.float64)
     p_window, p_none = crashes[:, :k].mean(axis=1), crashes[:, k:].mean(axis=1)
@@ -112,6 +130,7 @@ def main(argv: list[str] | None = None) -> int:
     figures = {
         "episodes": n,
         "futures_per_episode": k,
+        "redraw": args.redraw,
         "oracle_CR": (clean + len(broken)) / n,
         "clean_collisions": clean,
         "broken": len(broken),
@@ -120,11 +139,13 @@ def main(argv: list[str] | None = None) -> int:
         "mean_P_crash_given_window": float(p_window.mean()) if len(p_window) else float("nan"),
     }
     print(f"{settings['victim']}, {settings['pg']} ε {settings['epsilon']}, Γ {settings['budget']}: "
-          f"{n} episodes (seeds {records[0]['seed']}..{records[-1]['seed']}), {k} futures each")  # fmt: skip
+          f"{n} episodes (seeds {records[0]['seed']}..{records[-1]['seed']}), {k} redraws each of the "
+          f"{'future' if args.redraw == 'future' else 'PGD random start'}")  # fmt: skip
     print(f"  hindsight oracle CR                         {figures['oracle_CR']:.3f}"
           f"  ({clean} clean collisions + {len(broken)} broken)")  # fmt: skip
-    for key, label in (("causal_CR_with_window", "the oracle's window, future redrawn"),
-                       ("causal_CR_without_window", "no attack, future redrawn at its start")):  # fmt: skip
+    what = "future" if args.redraw == "future" else "PGD start"
+    for key, label in (("causal_CR_with_window", f"the oracle's window, {what} redrawn"),
+                       ("causal_CR_without_window", f"no attack, {what} redrawn at its start")):  # fmt: skip
         v, lo, hi = figures[key]
         print(f"  {label:<43} {v:.3f}  95% CI [{lo:.3f}, {hi:.3f}]")
     if args.json:
