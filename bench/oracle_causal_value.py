@@ -148,6 +148,17 @@ def main(argv: list[str] | None = None) -> int:
                        ("causal_CR_without_window", f"no attack, {what} redrawn at its start")):  # fmt: skip
         v, lo, hi = figures[key]
         print(f"  {label:<43} {v:.3f}  95% CI [{lo:.3f}, {hi:.3f}]")
+    groups: dict[str, list[float]] = {}
+    for r, pw in zip(broken, p_window, strict=True):
+        _, length, lure = _window(r)
+        for key in (f"lure {float(lure.ravel()[0]):+g}", f"w {length}"):
+            groups.setdefault(key, []).append(float(pw))
+    figures["by_window"] = {
+        k: {"windows": len(v), "mean_P_crash": float(np.mean(v))} for k, v in groups.items()
+    }
+    print("  the oracle's windows by lure and length: P(crash) over the redraws")
+    for key in sorted(groups):
+        print(f"    {key:<8} {len(groups[key]):>3} windows  {np.mean(groups[key]):.2f}")
     if args.json:
         args.json.write_text(json.dumps(figures, indent=2))
     return 0
