@@ -138,12 +138,12 @@ def main(argv: list[str] | None = None) -> int:
         "causal_CR_without_window": rate(p_none),
         "mean_P_crash_given_window": float(p_window.mean()) if len(p_window) else float("nan"),
     }
+    what = "future" if args.redraw == "future" else "PGD start"
     print(f"{settings['victim']}, {settings['pg']} ε {settings['epsilon']}, Γ {settings['budget']}: "
           f"{n} episodes (seeds {records[0]['seed']}..{records[-1]['seed']}), {k} redraws each of the "
-          f"{'future' if args.redraw == 'future' else 'PGD random start'}")  # fmt: skip
+          f"{what}")  # fmt: skip
     print(f"  hindsight oracle CR                         {figures['oracle_CR']:.3f}"
           f"  ({clean} clean collisions + {len(broken)} broken)")  # fmt: skip
-    what = "future" if args.redraw == "future" else "PGD start"
     for key, label in (("causal_CR_with_window", f"the oracle's window, {what} redrawn"),
                        ("causal_CR_without_window", f"no attack, {what} redrawn at its start")):  # fmt: skip
         v, lo, hi = figures[key]

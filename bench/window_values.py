@@ -128,11 +128,12 @@ def gap_features(x: np.ndarray) -> np.ndarray:
     """(s_t, a_t) and, for the extended observations, the ego's time to the conflict area and each shown
     car's arrival-time gap to it (s): the physics a crash under a lure turns on, made explicit for trees."""
     from robustdrive.envs import observation as ob
+    from robustdrive.envs.scenario import ScenarioConfig
 
     cars = (x.shape[1] - 1 - ob.EXTENDED - 1) // 2  # after the conflict distance, before a_t
     if cars < 1:
         return x
-    speed = x[:, 0] * 15.0  # the zoo's v_max
+    speed = x[:, 0] * ScenarioConfig().ego_max_speed  # feature 0 is v / v_max
     ego = np.clip(x[:, ob.EXTENDED] * ob.SENSOR_RANGE / np.maximum(speed, 0.5), -20.0, 40.0)
     arrival = x[:, ob.EXTENDED + 2 : ob.EXTENDED + 2 + 2 * cars : 2] * ob.TTA_RANGE
     gap = arrival - ego[:, None]

@@ -202,9 +202,9 @@ def test_an_epsilon_curriculum_trains_each_round_at_its_epsilon_and_evaluates_at
     env = "robustdrive/LeftTurn-v2"
     trained = [attacker_settings(config, "zoo:ppo", env, k).epsilon for k in (1, 2, 3, 4)]
     assert trained == [0.02, 0.05, 0.1, 0.1]  # the last one repeats
-    assert _settings(config, "zoo:ppo", "robustdrive/LeftTurn-v2", {"attack": "timed"}).epsilon == 0.1
+    assert _settings(config, "zoo:ppo", env, {"attack": "timed"}).epsilon == 0.1
     plain = load_loop_config("timed", epsilon=0.05)
-    assert attacker_settings(plain, "zoo:ppo", "robustdrive/LeftTurn-v2", 2).epsilon == 0.05
+    assert attacker_settings(plain, "zoo:ppo", env, 2).epsilon == 0.05
     with pytest.raises(ValueError, match="train_epsilon must be > 0"):
         load_loop_config(train_epsilon=[0.02, 0.0])
 
