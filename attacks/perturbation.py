@@ -8,7 +8,7 @@ own units, which robustdrive's envs already normalise (distances / 200 m, speeds
 
 FGSM (Goodfellow et al., 2015) is one signed step of size ε; PGD (Madry et al., 2018) takes ``steps``
 signed steps of ``step_size`` from a random start inside the ball, projecting after each, and keeps
-the iterate with the lowest loss.
+the iterate with the lowest loss; with ``restarts`` it does so from several starts and keeps the best.
 """
 
 from __future__ import annotations
@@ -58,12 +58,19 @@ class GradientPerturbation:
     random_start: bool = False
     #: Seed of the random start (re-seeded per episode by :meth:`seed`).
     rng_seed: int = 0
+    #: Descents from independent random starts, the lowest-loss result kept (Madry et al.'s restarts):
+    #: one start leaves the induced action to the draw's luck where the lure is far from the victim's.
+    restarts: int = 1
 
     def __post_init__(self) -> None:
         if self.epsilon < 0:
             raise ValueError(f"epsilon must be >= 0, got {self.epsilon}")
         if self.steps < 1:
             raise ValueError(f"a perturbation needs at least one gradient step, got steps={self.steps}")
+        if self.restarts < 1 or (self.restarts > 1 and not self.random_start):
+            raise ValueError(
+                f"restarts={self.restarts}: give >= 1, and more than one only with a random start (pgd)"
+            )
         self._rng = np.random.default_rng(self.rng_seed)
 
     @property
@@ -87,11 +94,21 @@ class GradientPerturbation:
         """δ for one observation (shape of ``obs``), inside the ε-ball and keeping s + δ in [low, high]."""
         grad_of = lure_gradient(victim)
         x, lo, hi, target = (np.asarray(v, dtype=np.float32).reshape(-1) for v in (obs, low, high, lure))
-        alpha = np.float32(self.alpha)
         if self.steps == 1 and not self.random_start:  # FGSM: one signed step from s itself
             _, grad = grad_of(x, target)
-            return self.project(x, -alpha * np.sign(grad), lo, hi).reshape(np.shape(obs))
-        eps = float(self.epsilon)
+            return self.project(x, -np.float32(self.alpha) * np.sign(grad), lo, hi).reshape(np.shape(obs))
+        best, best_loss = self._descend(grad_of, x, target, lo, hi)
+        for _ in range(self.restarts - 1):
+            delta, loss = self._descend(grad_of, x, target, lo, hi)
+            if loss < best_loss:
+                best, best_loss = delta, loss
+        return best.reshape(np.shape(obs)).astype(np.float32, copy=False)
+
+    def _descend(
+        self, grad_of: LossAndGradient, x: np.ndarray, target: np.ndarray, lo: np.ndarray, hi: np.ndarray
+    ) -> tuple[np.ndarray, float]:
+        """One descent from a random start (or from s): its lowest-loss iterate and that loss."""
+        eps, alpha = float(self.epsilon), np.float32(self.alpha)
         delta = np.zeros_like(x)
         if self.random_start and eps > 0:
             delta = self._rng.uniform(-eps, eps, size=(1, x.size)).astype(np.float32).reshape(-1)
@@ -102,9 +119,10 @@ class GradientPerturbation:
             if loss < best_loss:
                 best, best_loss = delta, loss
             delta = self.project(x, delta - alpha * np.sign(grad), lo, hi)
-        if grad_of(x + delta, target)[0] < best_loss:
-            best = delta
-        return best.reshape(np.shape(obs)).astype(np.float32, copy=False)
+        loss = grad_of(x + delta, target)[0]
+        if loss < best_loss:
+            best, best_loss = delta, loss
+        return best, float(best_loss)
 
 
 def project_linf(
@@ -126,7 +144,10 @@ def pgd(
     steps: int = 10,
     step_size: float | None = None,
     random_start: bool = True,
+    restarts: int = 1,
     **_: Any,
 ) -> GradientPerturbation:
-    """Targeted PGD: ``steps`` projected signed steps from a random start, the best iterate kept."""
-    return GradientPerturbation(epsilon=epsilon, steps=steps, step_size=step_size, random_start=random_start)
+    """Targeted PGD: ``steps`` projected signed steps from a random start (``restarts`` of them), the best
+    iterate kept."""
+    return GradientPerturbation(epsilon=epsilon, steps=steps, step_size=step_size, random_start=random_start,
+                                restarts=restarts)  # fmt: skip

@@ -140,6 +140,7 @@ def pgd_stealth(
     threshold: str = "step@0.05",
     margin: float = 0.9,
     physics: bool = True,
+    restarts: int = 1,
     **_: Any,
 ) -> StealthPGD:
     """PGD that stays under a fitted Mahalanobis detector (``detector``: its ``.npz``)."""
@@ -153,4 +154,4 @@ def pgd_stealth(
             f"pgd-stealth projects onto a convex acceptance region; {fitted.name!r} has none, use mahalanobis"
         )
     return StealthPGD(epsilon=epsilon, steps=steps, random_start=True, detector=fitted,
-                      threshold=threshold, margin=margin, physics=physics)  # fmt: skip
+                      threshold=threshold, margin=margin, physics=physics, restarts=restarts)  # fmt: skip

@@ -56,6 +56,10 @@ class AttackSettings:
     epsilon: float = field(default=0.1, metadata=_flag("L-inf radius in observation units", type=float))
     #: PGD's gradient steps.
     pgd_steps: int = field(default=10, metadata=_flag("gradient steps of pgd", type=int))
+    #: PGD's random starts per attacked step, the one that moves the victim nearest the lure kept.
+    pgd_restarts: int = field(
+        default=1, metadata=_flag("random starts of pgd per attacked step, the best kept", type=int)
+    )
     #: Γ, attacks an episode while the adversary trains.
     budget: int = field(default=5, metadata=_flag("Γ, attacks an episode while training", type=int))
     #: Γ_test, attacks an episode in evaluation (``None``: Γ).
@@ -190,6 +194,8 @@ class AttackSettings:
             raise ValueError(f"unknown --recipe {self.recipe!r}; choose one of {sorted(RECIPES)}")
         if self.epsilon < 0:
             raise ValueError(f"--epsilon must be >= 0, got {self.epsilon}")
+        if self.pgd_restarts < 1:
+            raise ValueError(f"--pgd-restarts must be >= 1, got {self.pgd_restarts}")
         if self.queries is not None and self.queries < 1:
             raise ValueError(f"--queries must be >= 1, got {self.queries}")
         if self.budget < 1 or (self.budget_test is not None and self.budget_test < 0):
@@ -246,6 +252,8 @@ class AttackSettings:
             del out["defenses"]
         if out["alarm_penalty"] == 0.0:
             del out["alarm_penalty"]
+        if out["pgd_restarts"] == 1:
+            del out["pgd_restarts"]
         for name in ("surrogate", "queries"):
             if out[name] is None:
                 del out[name]

@@ -81,11 +81,47 @@ def test_pgd_random_start_is_seeded(states: np.ndarray) -> None:
     )
 
 
+def test_restarts_keep_the_best_start(states: np.ndarray) -> None:
+    """k starts never end farther from the lure than the first of them alone, and on a victim whose
+    action saturates (tanh) from some starts they end nearer on average; one restart is plain PGD."""
+
+    class Saturating(Linear):
+        def action_tensor(self, obs: torch.Tensor) -> torch.Tensor:
+            return torch.tanh(4.0 * super().action_tensor(obs))
+
+    low, high = bounds("paper", 3)
+    victim = Saturating(np.random.default_rng(3).normal(size=low.size))
+    gaps = []
+    for s in states[:20]:
+        lure = np.array([-float(np.sign(victim.action_tensor(torch.as_tensor(s)[None])))])
+        one, many, plain = pgd(0.1, steps=3), pgd(0.1, steps=3, restarts=6), pgd(0.1, steps=3, restarts=1)
+        for g in (one, many, plain):
+            g.seed(11)
+        a, b = one(victim, s, lure, low, high), many(victim, s, lure, low, high)
+        np.testing.assert_array_equal(a, plain(victim, s, lure, low, high))
+        gap = [abs(float(victim.action_tensor(torch.as_tensor(s + d)[None])) - lure[0]) for d in (a, b)]
+        assert gap[1] <= gap[0] + 1e-6
+        gaps.append(gap)
+    assert np.mean([g[1] for g in gaps]) < np.mean([g[0] for g in gaps])
+
+
 def test_bad_settings_are_refused() -> None:
     with pytest.raises(ValueError, match="epsilon"):
         GradientPerturbation(epsilon=-1)
     with pytest.raises(ValueError, match="step"):
         GradientPerturbation(steps=0)
+    with pytest.raises(ValueError, match="random start"):
+        GradientPerturbation(steps=1, restarts=3)  # FGSM from s: every restart is the same step
+
+
+def test_restarts_need_a_random_start_generator() -> None:
+    from attacks.build import make_generator
+    from robustdrive.attack_settings import AttackSettings
+
+    assert make_generator(AttackSettings(pg="pgd", pgd_restarts=4)).restarts == 4
+    assert "pgd_restarts" not in AttackSettings(pg="pgd").to_dict()  # old cache keys unchanged
+    with pytest.raises(ValueError, match="--pg fgsm has none"):
+        make_generator(AttackSettings(pg="fgsm", pgd_restarts=4))
 
 
 def test_registry_finds_the_generators() -> None:
