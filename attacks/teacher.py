@@ -173,6 +173,8 @@ def store(s: AttackSettings) -> Path:
         "teacher_episodes",
     )
     what = {k: getattr(teach, k) for k in keys} | {"victim": victim_digest(s.victim), "version": VERSION}
+    if teach.pgd_restarts != 1:  # left out at 1, so the stores made before restarts existed still match
+        what["pgd_restarts"] = teach.pgd_restarts
     return cache_root() / "teacher" / stable_hash(what)
 
 

@@ -118,3 +118,14 @@ def test_teacher_labels_once_per_victim_and_the_clone_alone_is_an_adversary(tmp_
     assert costs[0]["teacher_env_steps"] == costs[1]["teacher_env_steps"]  # the same demonstrations
     assert store(runs[0]) == store(runs[1]) and len(list(store(runs[0]).glob("*.npz"))) == 1
     assert (tmp_path / "s0" / "records.json").is_file()
+
+
+def test_labels_made_with_another_generator_are_kept_apart() -> None:
+    """A restarted PGD breaks other episodes, so its labels never share a store with plain PGD's."""
+    from attacks.teacher import store
+    from robustdrive.attack_settings import AttackSettings
+
+    base = {"victim": "zoo:ppo", "env": "robustdrive/LeftTurn-v2", "pg": "pgd", "teacher": "hindsight"}
+    plain, restarted = (AttackSettings.from_dict({**base, "pgd_restarts": k}) for k in (1, 8))
+    assert store(plain) != store(restarted)
+    assert store(plain) == store(AttackSettings.from_dict({**base, "seed": 3}))  # the adversary's seed: same
