@@ -21,7 +21,7 @@ from typing import Any
 import yaml
 
 from robustdrive import registry
-from robustdrive.evaluation import Estimate, attack_metrics, proportion
+from robustdrive.evaluation import EpisodeRecord, Estimate, attack_metrics, paired_test, proportion
 from robustdrive.evaluation.metrics import intervention_metrics, query_metrics
 from robustdrive.experiments import figures
 from robustdrive.experiments.grid import Experiment, variant
@@ -179,6 +179,70 @@ def markdown(exp: dict[str, Any], table: list[Entry], pending: int) -> str:
     return "\n".join(lines) + "\n"
 
 
+def worst_attacks(exp: dict[str, Any], groups: list[Group]) -> list[dict[str, Any]]:
+    """Each report row's worst attack (highest pooled CR over the ``worst.over`` axis) and, where the row
+    has a baseline (its labels with ``worst.baseline`` put in), how much lower it is than the baseline's
+    worst, paired on the episode seeds both ran: the robustness a defense buys against its strongest
+    attacker, with McNemar's test instead of two overlapping intervals."""
+    spec = exp.get("report") or {}
+    worst = spec.get("worst")
+    if not worst:
+        return []
+    rows, over, skip = list(spec.get("rows") or []), worst["over"], {str(v) for v in worst.get("skip") or []}
+    by_row: dict[str, list[Group]] = {}
+    for g in groups:
+        if g.labels[over] not in skip:
+            by_row.setdefault(_label(g.labels, rows), []).append(g)
+    top = {
+        r: max(gs, key=lambda g: proportion(x.collision for x in g.records).value) for r, gs in by_row.items()
+    }
+    baseline = {k: str(v) for k, v in (worst.get("baseline") or {}).items()}
+    out = []
+    for r in _order(exp, rows):
+        if r not in top:
+            continue
+        g = top[r]
+        item: dict[str, Any] = {"row": r, "attack": g.labels[over], "replicates": len(g.replicates),
+                                "CR": proportion(x.collision for x in g.records).to_dict()}  # fmt: skip
+        base = top.get(_label({**g.labels, **baseline}, rows))
+        if base is not None and base is not g:
+            mine, theirs = _by_seed(g.records), _by_seed(base.records)
+            common = sorted(set(mine) & set(theirs))
+            test = paired_test([theirs[k] for k in common], [mine[k] for k in common])
+            item.update(baseline=_label(base.labels, rows), baseline_attack=base.labels[over],
+                        baseline_CR=proportion(theirs[k].collision for k in common).to_dict(),
+                        margin=test.to_dict())  # fmt: skip
+        out.append(item)
+    return out
+
+
+def _by_seed(records: list[EpisodeRecord]) -> dict[int, EpisodeRecord]:
+    return {r.seed: r for r in records}
+
+
+def worst_markdown(items: list[dict[str, Any]]) -> str:
+    """The worst-attack table: each system, its worst attack, and its margin below the baseline's."""
+    if not items:
+        return ""
+    lines = ["", "### Worst attack of each system, against the baseline's worst (paired, the same episodes)",
+             "", "| system | worst attack | CR | baseline's worst | its CR | margin (baseline − system) | "
+             "discordant | McNemar p |", "|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    for it in items:
+        cr = it["CR"]
+        line = [it["row"], f"{it['attack']} ({it['replicates']} rep.)",
+                f"{cr['value']:.2f} [{cr['low']:.2f}, {cr['high']:.2f}]"]  # fmt: skip
+        if "margin" in it:
+            m, b = it["margin"], it["baseline_CR"]
+            d = m["diff"]
+            line += [it["baseline_attack"], f"{b['value']:.2f}",
+                     f"{d['value']:+.2f} [{d['low']:+.2f}, {d['high']:+.2f}] (n {d['n']})",
+                     f"{m['only_a']} vs {m['only_b']}", f"{m['p_value']:.2g}"]  # fmt: skip
+        else:
+            line += ["–"] * 5
+        lines.append("| " + " | ".join(line) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def to_csv(table: list[Entry]) -> str:
     """One line per (row, column, metric)."""
     buf = io.StringIO()
@@ -209,7 +273,8 @@ def write_report(run: Path) -> list[Path]:
     exp, groups, pending = load_groups(run)
     table = entries(exp, groups)
     out = run / "report"
-    md = markdown(exp, table, pending)
+    worst = worst_attacks(exp, groups)
+    md = markdown(exp, table, pending) + worst_markdown(worst)
     cost = costs(groups, run)
     md += (
         f"\nCost: {cost['adversaries']} adversaries trained in {cost['train_seconds'] / 60:.1f} min, "
@@ -219,7 +284,8 @@ def write_report(run: Path) -> list[Path]:
     atomic_write_text(paths[0], md)
     atomic_write_text(paths[1], to_csv(table))
     atomic_write_text(paths[2], json.dumps({"experiment": exp["name"], "pending": pending, "cost": cost,
-                                            "entries": [e.__dict__ for e in table]}, indent=1))  # fmt: skip
+                                            "entries": [e.__dict__ for e in table], "worst": worst},
+                                           indent=1))  # fmt: skip
     for name in (exp.get("report") or {}).get("figures") or []:
         path = figures.draw(name, exp, groups, table, run, out / f"{name}.png")
         if path is not None:

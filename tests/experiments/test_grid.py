@@ -72,6 +72,38 @@ def test_an_excluded_combination_is_not_run_and_reads_not_applicable_in_the_repo
     assert "excludes" in table
 
 
+def test_each_system_meets_its_worst_attack_paired_against_the_baselines() -> None:
+    """The worst attack is the one with the highest pooled CR; the margin pairs it episode by episode with
+    the baseline system's worst on the seeds both ran (McNemar on the discordant ones)."""
+    from robustdrive.evaluation import EpisodeRecord
+    from robustdrive.experiments.report import worst_attacks, worst_markdown
+    from robustdrive.experiments.results import Group
+
+    def group(defense: str, method: str, crashes: list[int]) -> Group:
+        records = [EpisodeRecord(seed=k, episode_return=0.0, steps=10, collision=bool(c), success=not c,
+                                 mean_speed=10.0, collision_source=None, sumo_seed=k)
+                   for k, c in enumerate(crashes)]  # fmt: skip
+        return Group({"victim": "V", "defense": defense, "method": method}, [0], [], records, [], [])
+
+    exp = {"name": "d", "axes": {"victim": ["V"], "defense": ["None", "D"], "method": ["clean", "a", "b"]},
+           "report": {"rows": ["victim", "defense"], "columns": ["method"],
+                      "worst": {"over": "method", "baseline": {"defense": "None"},
+                                "skip": ["clean"]}}}  # fmt: skip
+    groups = [
+        group("None", "clean", [1] * 10),
+        group("None", "a", [1] * 6 + [0] * 4),
+        group("None", "b", [0] * 8 + [1] * 2),
+        group("D", "a", [0] * 10),
+        group("D", "b", [1] * 2 + [0] * 8),
+    ]
+    undefended, defended = worst_attacks(exp, groups)
+    assert (undefended["attack"], undefended["CR"]["value"], "margin" in undefended) == ("a", 0.6, False)
+    assert (defended["attack"], defended["baseline_attack"]) == ("b", "a")  # clean (CR 1) skipped
+    margin = defended["margin"]
+    assert margin["diff"]["value"] == pytest.approx(0.4) and (margin["only_a"], margin["only_b"]) == (4, 0)
+    assert "| V / D | b (1 rep.) | 0.20" in worst_markdown([undefended, defended])
+
+
 def test_every_shipped_experiment_loads_and_resolves() -> None:
     sizes = {}
     for path in sorted(CONFIGS.glob("*.yaml")):
@@ -100,12 +132,12 @@ def test_resolved_key_is_sensitive_to_every_attack_setting() -> None:
     base = resolve(expand(_exp(), seeds=1)[0], {})
     changed = {
         "attack": "random", "victim": "zoo:sac-paper", "env": "robustdrive/LeftTurn-v1", "scenario": "flow1",
-        "pg": "pgd", "epsilon": 0.2, "pgd_steps": 3, "budget": 4, "budget_test": 2, "timesteps": 65,
-        "seed": 7, "n_envs": 2, "episodes": 4, "eval_seed": 11, "augmented": False, "clip": False,
-        "playout": True, "counterfactual": True, "switch_bias": -1.0, "hyperparams": {"n_steps": 32},
-        "force": True, "hindsight_lengths": [1], "recipe": "strong", "teacher": "hindsight",
-        "teacher_episodes": 7, "defenses": ["repair"], "alarm_penalty": 0.1, "queries": 50,
-        "through_defense": True,
+        "pg": "pgd", "epsilon": 0.2, "pgd_steps": 3, "pgd_restarts": 4, "budget": 4, "budget_test": 2,
+        "timesteps": 65, "seed": 7, "n_envs": 2, "episodes": 4, "eval_seed": 11, "augmented": False,
+        "clip": False, "playout": True, "counterfactual": True, "switch_bias": -1.0,
+        "hyperparams": {"n_steps": 32}, "force": True, "hindsight_lengths": [1], "recipe": "strong",
+        "teacher": "hindsight", "teacher_episodes": 7, "defenses": ["repair"], "alarm_penalty": 0.1,
+        "queries": 50, "through_defense": True,
     }  # fmt: skip
     fields = {f.name for f in dataclasses.fields(AttackSettings)}
     assert fields <= set(changed) | {"detector", "surrogate"}, "a new AttackSettings field needs a line here"
@@ -135,6 +167,12 @@ def test_cells_that_differ_only_in_evaluation_share_the_adversary() -> None:
         ({"name": "x", "axes": {"a": [1]}, "exclude": [{"a": 2}]}, r"'a': '2' is not one of \['1'\]"),
         ({"name": "x", "axes": {"a": [1]}, "exclude": [{"b": 1}]}, r"'b': '1' is not one of \['a'\]"),
         ({"name": "x", "axes": {"a": [1]}, "exclude": {"a": 1}}, "a list of mappings"),
+        ({"name": "x", "axes": {"a": [1]}, "report": {"worst": {"over": "b"}}}, "worst over 'b'"),
+        (
+            {"name": "x", "axes": {"a": [1]}, "report": {"worst": {"over": "a", "skip": [2]}}},
+            r"'a': '2' is not one of \['1'\]",
+        ),
+        ({"name": "x", "axes": {"a": [1]}, "report": {"worst": {"ovr": "a"}}}, "is a mapping"),
     ],
 )
 def test_malformed_experiments_fail_with_the_fix(data: dict[str, Any], message: str) -> None:
