@@ -11,8 +11,8 @@ from robustdrive.attack_settings import RECIPES, AttackSettings
 #: A value other than the default for every field.
 OTHER = {
     "attack": "timed", "victim": "zoo:sac", "recipe": "strong", "env": "robustdrive/LeftTurn-v1",
-    "scenario": "flow2",
-    "pg": "pgd", "epsilon": 0.05, "pgd_steps": 3, "budget": 2, "budget_test": 1, "timesteps": 64, "seed": 3,
+    "scenario": "flow2", "pg": "pgd", "epsilon": 0.05, "pgd_steps": 3, "pgd_restarts": 4, "budget": 2,
+    "budget_test": 1, "timesteps": 64, "seed": 3,
     "n_envs": 2, "episodes": 9, "eval_seed": 12, "augmented": False, "clip": False, "playout": True,
     "counterfactual": True, "switch_bias": -0.5, "hyperparams": {"n_steps": 32}, "force": True,
     "hindsight_lengths": (1, 3), "detector": "d.npz", "teacher": "hindsight", "teacher_episodes": 7,
@@ -42,6 +42,7 @@ def test_fields_added_later_are_left_out_at_the_value_earlier_runs_had() -> None
         "surrogate",
         "queries",
         "through_defense",
+        "pgd_restarts",
     } & set(plain)
     assert AttackSettings(n_envs=2).to_dict()["n_envs"] == 2
 
