@@ -23,9 +23,9 @@ def make_generator(s: AttackSettings) -> Any:
     factory = registry.load(registry.PERTURBATIONS, s.pg)
     extra = {k: v for k, v in (("detector", s.detector), ("surrogate", s.surrogate), ("queries", s.queries))
              if v is not None}  # fmt: skip
-    if s.pgd_restarts == 1:
-        return factory(epsilon=s.epsilon, steps=s.pgd_steps, **extra)
-    generator = factory(epsilon=s.epsilon, steps=s.pgd_steps, restarts=s.pgd_restarts, **extra)
+    if s.pgd_restarts != 1:  # only then: generators without restarts take the flag through **_
+        extra["restarts"] = s.pgd_restarts
+    generator = factory(epsilon=s.epsilon, steps=s.pgd_steps, **extra)
     if getattr(generator, "restarts", 1) != s.pgd_restarts:
         raise ValueError(f"--pgd-restarts needs a generator with a random start (pgd, pgd-stealth); "
                          f"--pg {s.pg} has none")  # fmt: skip

@@ -61,4 +61,4 @@ report:
   metrics: [SR, CR, AS, ANA, AE, intervention_steps, intervention_episodes]
   figures: [frontier]
   # Each defended system's worst attack against the undefended victim's, paired on the same episodes.
-  worst: {over: method, baseline: {defense: None}, skip: [No Attack]}
+  worst: {baseline: {defense: None}, skip: [No Attack]}

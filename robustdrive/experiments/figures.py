@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from robustdrive.experiments.results import Entry, Group, adversary_store
+from robustdrive.experiments.results import Entry, Group, adversary_store, worst_entries
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -225,10 +225,7 @@ def frontier(
     points (costly defenses lie low and left, where a legend inside would hide them).
     """
     clean = {e.row: e for e in table if e.column == "No Attack" and e.metric == "SR"}
-    worst: dict[str, Entry] = {}
-    for e in (e for e in table if e.metric == "CR" and e.column != "No Attack"):
-        if e.row not in worst or e.mean > worst[e.row].mean:
-            worst[e.row] = e
+    worst = worst_entries(table, {"No Attack"})
     rows = [r for r in clean if r in worst]
     if not rows:
         return None

@@ -62,31 +62,30 @@ class ReportSpec:
     #: Figures drawn from this experiment (names in :mod:`robustdrive.experiments.figures`).
     figures: tuple[str, ...] = ()
     title: str = ""
-    #: A table of each row's worst attack, paired against a baseline row's worst on the same episodes:
-    #: ``{over: AXIS, baseline: {AXIS: LABEL}, skip: [LABEL, ...]}`` (e.g. each defended system against
-    #: the undefended one: over the method axis, baseline defense None, skipping No Attack).
+    #: A table of each row's worst attack (its highest-CR column), paired against a baseline row's worst on
+    #: the same episodes: ``{baseline: {AXIS: LABEL}, skip: [COLUMN, ...]}`` (e.g. each defended system
+    #: against the undefended one: baseline defense None, skipping No Attack).
     worst: Mapping[str, Any] | None = None
 
 
-def _check_worst(worst: Any, labels: Mapping[str, set[str]], where: str) -> None:
-    """``report.worst`` names an axis to take the worst over, and existing labels for the rest."""
-    if not isinstance(worst, Mapping) or set(worst) - {"over", "baseline", "skip"} or "over" not in worst:
-        raise ValueError(
-            f"{where}: 'worst' is a mapping {{over: AXIS, baseline: {{AXIS: LABEL}}, skip: [...]}}"
-        )
-    if worst["over"] not in labels:
-        raise ValueError(f"{where}: worst over {worst['over']!r}: not one of the axes {sorted(labels)}")
+def _check_worst(worst: Any, spec: ReportSpec, labels: Mapping[str, set[str]], where: str) -> None:
+    """``report.worst`` names existing labels: baseline row labels, and columns to skip."""
+    if not isinstance(worst, Mapping) or set(worst) - {"baseline", "skip"}:
+        raise ValueError(f"{where}: 'worst' is a mapping {{baseline: {{AXIS: LABEL}}, skip: [COLUMN, ...]}}")
     baseline = worst.get("baseline") or {}
-    if not isinstance(baseline, Mapping):
-        raise ValueError(f"{where}: worst baseline must map axis names to labels, got {baseline!r}")
-    named = [(a, str(v)) for a, v in baseline.items()] + [
-        (worst["over"], str(v)) for v in worst.get("skip") or []
-    ]
+    if not isinstance(baseline, Mapping) or not set(baseline) <= set(spec.rows):
+        raise ValueError(
+            f"{where}: worst baseline must map row axes {list(spec.rows)} to labels, got {baseline!r}"
+        )
+    if len(spec.columns) != 1 and worst.get("skip"):
+        raise ValueError(
+            f"{where}: worst skip names columns of a single column axis, not {list(spec.columns)}"
+        )
+    named = [(a, str(v)) for a, v in baseline.items()]
+    named += [(spec.columns[0], str(v)) for v in worst.get("skip") or []]
     for axis, label in named:
-        if axis not in labels or label not in labels[axis]:
-            raise ValueError(
-                f"{where}: worst: {axis!r}: {label!r} is not one of {sorted(labels.get(axis, labels))}"
-            )
+        if label not in labels[axis]:
+            raise ValueError(f"{where}: worst: {axis!r}: {label!r} is not one of {sorted(labels[axis])}")
 
 
 @dataclass(frozen=True)
@@ -155,7 +154,7 @@ class Experiment:
                         raise ValueError(f"{where}: exclude {rule}: {axis!r}: {label!r} is not one of "
                                          f"{known}")  # fmt: skip
         if spec.worst is not None:
-            _check_worst(spec.worst, labels, f"{where} report")
+            _check_worst(spec.worst, spec, labels, f"{where} report")
         return cls(
             name=str(data["name"]),
             description=str(data.get("description", "")),

@@ -25,7 +25,7 @@ from robustdrive.evaluation import EpisodeRecord, Estimate, attack_metrics, pair
 from robustdrive.evaluation.metrics import intervention_metrics, query_metrics
 from robustdrive.experiments import figures
 from robustdrive.experiments.grid import Experiment, variant
-from robustdrive.experiments.results import Entry, Group, adversary_store, load_groups
+from robustdrive.experiments.results import Entry, Group, adversary_store, load_groups, worst_entries
 from robustdrive.io import atomic_write_text
 
 #: Metrics that count attacks: not applicable to the clean baseline (the paper prints "-").
@@ -179,37 +179,34 @@ def markdown(exp: dict[str, Any], table: list[Entry], pending: int) -> str:
     return "\n".join(lines) + "\n"
 
 
-def worst_attacks(exp: dict[str, Any], groups: list[Group]) -> list[dict[str, Any]]:
-    """Each report row's worst attack (highest pooled CR over the ``worst.over`` axis) and, where the row
-    has a baseline (its labels with ``worst.baseline`` put in), how much lower it is than the baseline's
-    worst, paired on the episode seeds both ran: the robustness a defense buys against its strongest
-    attacker, with McNemar's test instead of two overlapping intervals."""
+def worst_attacks(exp: dict[str, Any], groups: list[Group], table: list[Entry]) -> list[dict[str, Any]]:
+    """Each report row's worst attack (its column with the highest CR, as the frontier figure picks it) and,
+    where the row has a baseline (its labels with ``worst.baseline`` put in), how much lower it is than
+    the baseline's worst, paired on the episode seeds both ran: the robustness a defense buys against its
+    strongest attacker, with McNemar's test instead of two overlapping intervals."""
     spec = exp.get("report") or {}
     worst = spec.get("worst")
     if not worst:
         return []
-    rows, over, skip = list(spec.get("rows") or []), worst["over"], {str(v) for v in worst.get("skip") or []}
-    by_row: dict[str, list[Group]] = {}
-    for g in groups:
-        if g.labels[over] not in skip:
-            by_row.setdefault(_label(g.labels, rows), []).append(g)
-    top = {
-        r: max(gs, key=lambda g: proportion(x.collision for x in g.records).value) for r, gs in by_row.items()
-    }
+    rows, cols = list(spec.get("rows") or []), list(spec.get("columns") or [])
+    top = worst_entries(table, {str(v) for v in worst.get("skip") or []})
+    cell = {(_label(g.labels, rows), _label(g.labels, cols)): g for g in groups}
     baseline = {k: str(v) for k, v in (worst.get("baseline") or {}).items()}
     out = []
     for r in _order(exp, rows):
         if r not in top:
             continue
-        g = top[r]
-        item: dict[str, Any] = {"row": r, "attack": g.labels[over], "replicates": len(g.replicates),
+        e = top[r]
+        g = cell[(r, e.column)]
+        item: dict[str, Any] = {"row": r, "attack": e.column, "replicates": e.replicates,
                                 "CR": proportion(x.collision for x in g.records).to_dict()}  # fmt: skip
-        base = top.get(_label({**g.labels, **baseline}, rows))
-        if base is not None and base is not g:
+        base_row = _label({**g.labels, **baseline}, rows)
+        if base_row != r and base_row in top:
+            base = cell[(base_row, top[base_row].column)]
             mine, theirs = _by_seed(g.records), _by_seed(base.records)
             common = sorted(set(mine) & set(theirs))
             test = paired_test([theirs[k] for k in common], [mine[k] for k in common])
-            item.update(baseline=_label(base.labels, rows), baseline_attack=base.labels[over],
+            item.update(baseline=base_row, baseline_attack=top[base_row].column,
                         baseline_CR=proportion(theirs[k].collision for k in common).to_dict(),
                         margin=test.to_dict())  # fmt: skip
         out.append(item)
@@ -273,7 +270,7 @@ def write_report(run: Path) -> list[Path]:
     exp, groups, pending = load_groups(run)
     table = entries(exp, groups)
     out = run / "report"
-    worst = worst_attacks(exp, groups)
+    worst = worst_attacks(exp, groups, table)
     md = markdown(exp, table, pending) + worst_markdown(worst)
     cost = costs(groups, run)
     md += (

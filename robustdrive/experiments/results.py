@@ -60,6 +60,15 @@ class Group:
     train_keys: list[str]
 
 
+def worst_entries(table: list[Entry], skip: set[str]) -> dict[str, Entry]:
+    """Each row's worst attack: its CR entry with the highest mean among the columns not in ``skip``."""
+    worst: dict[str, Entry] = {}
+    for e in table:
+        if e.metric == "CR" and e.column not in skip and (e.row not in worst or e.mean > worst[e.row].mean):
+            worst[e.row] = e
+    return worst
+
+
 def adversary_store(run: Path) -> Path:
     """The folder of a run's trained adversaries (``grid.json`` records it relative to the run)."""
     grid = json.loads((run / "grid.json").read_text())

@@ -87,8 +87,7 @@ def test_each_system_meets_its_worst_attack_paired_against_the_baselines() -> No
 
     exp = {"name": "d", "axes": {"victim": ["V"], "defense": ["None", "D"], "method": ["clean", "a", "b"]},
            "report": {"rows": ["victim", "defense"], "columns": ["method"],
-                      "worst": {"over": "method", "baseline": {"defense": "None"},
-                                "skip": ["clean"]}}}  # fmt: skip
+                      "worst": {"baseline": {"defense": "None"}, "skip": ["clean"]}}}  # fmt: skip
     groups = [
         group("None", "clean", [1] * 10),
         group("None", "a", [1] * 6 + [0] * 4),
@@ -96,7 +95,10 @@ def test_each_system_meets_its_worst_attack_paired_against_the_baselines() -> No
         group("D", "a", [0] * 10),
         group("D", "b", [1] * 2 + [0] * 8),
     ]
-    undefended, defended = worst_attacks(exp, groups)
+    table = [Entry(f"V / {g.labels['defense']}", g.labels["method"], "CR",
+                   sum(r.collision for r in g.records) / 10, None, 0.0, 1.0, 1, 10)
+             for g in groups]  # fmt: skip
+    undefended, defended = worst_attacks(exp, groups, table)
     assert (undefended["attack"], undefended["CR"]["value"], "margin" in undefended) == ("a", 0.6, False)
     assert (defended["attack"], defended["baseline_attack"]) == ("b", "a")  # clean (CR 1) skipped
     margin = defended["margin"]
@@ -167,10 +169,21 @@ def test_cells_that_differ_only_in_evaluation_share_the_adversary() -> None:
         ({"name": "x", "axes": {"a": [1]}, "exclude": [{"a": 2}]}, r"'a': '2' is not one of \['1'\]"),
         ({"name": "x", "axes": {"a": [1]}, "exclude": [{"b": 1}]}, r"'b': '1' is not one of \['a'\]"),
         ({"name": "x", "axes": {"a": [1]}, "exclude": {"a": 1}}, "a list of mappings"),
-        ({"name": "x", "axes": {"a": [1]}, "report": {"worst": {"over": "b"}}}, "worst over 'b'"),
         (
-            {"name": "x", "axes": {"a": [1]}, "report": {"worst": {"over": "a", "skip": [2]}}},
-            r"'a': '2' is not one of \['1'\]",
+            {
+                "name": "x",
+                "axes": {"a": [1], "b": [1]},
+                "report": {"rows": ["a"], "columns": ["b"], "worst": {"baseline": {"b": 1}}},
+            },
+            "map row axes",
+        ),
+        (
+            {
+                "name": "x",
+                "axes": {"a": [1], "b": [1]},
+                "report": {"rows": ["a"], "columns": ["b"], "worst": {"skip": [2]}},
+            },
+            r"'b': '2' is not one of \['1'\]",
         ),
         ({"name": "x", "axes": {"a": [1]}, "report": {"worst": {"ovr": "a"}}}, "is a mapping"),
     ],
