@@ -155,7 +155,11 @@ VERSION = 1
 
 
 def store(s: AttackSettings) -> Path:
-    """Where the demonstrations for ``s`` are kept: ``<cache>/teacher/<hash of what they depend on>``."""
+    """Where the demonstrations for ``s`` are kept: ``<cache>/teacher/<hash of what they depend on>``.
+
+    Not on how many episodes are labelled: chunks are named by their seeds, so a run with more teacher
+    episodes labels only the seeds beyond those already there (a learning curve costs its largest point).
+    """
     from robustdrive.envs.scenario import cache_root
     from robustdrive.io import stable_hash
     from robustdrive.victims import victim_digest
@@ -170,7 +174,6 @@ def store(s: AttackSettings) -> Path:
         "budget",
         "augmented",
         "force",
-        "teacher_episodes",
     )
     what = {k: getattr(teach, k) for k in keys} | {"victim": victim_digest(s.victim), "version": VERSION}
     if teach.pgd_restarts != 1:  # left out at 1, so the stores made before restarts existed still match

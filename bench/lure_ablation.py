@@ -3,7 +3,8 @@ with its lure replaced, on the same seeded episodes (kept in ``RUN_DIR/lures/<va
 
 The sparse adversary decides *when* (p_t) and *which lure* (a'_t). This script keeps its switch and
 replaces a'_t by (a) its sign (the corners the oracle searches), (b) +1 always (the `timed` rule's lure),
-(c) −1 always, and tests each against the learned lure episode by episode (McNemar's test).
+(c) −1 always, (d) the corner opposite the victim's clean action (+1 while it brakes, −1 while it
+accelerates), and tests each against the learned lure episode by episode (McNemar's test).
 
     python bench/lure_ablation.py RUN_DIR [--workers 2]
 
@@ -21,7 +22,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-VARIANTS = ("learned", "sign", "+1", "-1")
+VARIANTS = ("learned", "sign", "+1", "-1", "opposite")
 
 
 class _Lure:
@@ -39,6 +40,8 @@ class _Lure:
             out[1:] = np.where(out[1:] >= 0, 1.0, -1.0)
         elif self.variant in ("+1", "-1"):
             out[1:] = float(self.variant)
+        elif self.variant == "opposite":
+            out[1:] = np.where(np.asarray(info["clean_action"]).reshape(-1) < 0, 1.0, -1.0)
         return out
 
 

@@ -129,3 +129,5 @@ def test_labels_made_with_another_generator_are_kept_apart() -> None:
     plain, restarted = (AttackSettings.from_dict({**base, "pgd_restarts": k}) for k in (1, 8))
     assert store(plain) != store(restarted)
     assert store(plain) == store(AttackSettings.from_dict({**base, "seed": 3}))  # the adversary's seed: same
+    # more teacher episodes extend the same store (its chunks are named by their seeds)
+    assert store(plain) == store(AttackSettings.from_dict({**base, "teacher_episodes": 400}))
