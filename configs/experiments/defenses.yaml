@@ -40,6 +40,7 @@ axes:
     - {name: UA PGD, attack: unlimited, recipe: paper}
     - {name: Ours PGD (adaptive), attack: sparse, recipe: strong}
     - {name: Ours PGD (alarm-averse), attack: sparse, recipe: strong, alarm_penalty: 0.25}
+    - {name: Oracle (hindsight), attack: hindsight, episodes: 30}
 # Adaptive attackers beyond retraining the decision policy, each only where it differs from the plain one:
 # - alarm-averse: the sparse adversary penalised a quarter of a crash per step the defense intervenes,
 #   where a detector raises alarms;
@@ -47,12 +48,15 @@ axes:
 # - BPDA: PGD through the transforming defenses, the backward pass as the identity;
 # - query: NES from 100 queries of the defended system per attacked step (sees the fallback's braking).
 # pgd-stealth meets the non-learned attacks only (a learned one costs ~10 min of training on 2 cores).
+# The hindsight oracle (not causal: a ceiling, the critical moments a defense leaves) replays each episode
+# ~100 times, so it runs on 30 episodes (seeds 0-29) of the undefended and the best-defended system only.
 exclude:
   - {defense: [None, Smooth, Repair], method: Ours PGD (alarm-averse)}
   - {defense: [None, Smooth, Repair, Fallback, Repair + Fallback], method: Timed PGD-stealth}
   - {defense: Fallback (Mahalanobis), method: [UA PGD, Ours PGD (adaptive), Ours PGD (alarm-averse)]}
   - {defense: [None, Fallback, Fallback (Mahalanobis)], method: Timed PGD (BPDA)}
   - {defense: [None, Smooth, Fallback (Mahalanobis)], method: Timed query (through the defense)}
+  - {defense: [Smooth, Repair, Fallback, Fallback (Mahalanobis)], method: Oracle (hindsight)}
 seeds: 1
 report:
   title: "Runtime defenses against adaptive attackers (competent zoo, p = 0.5, PGD eps 0.1, Gamma 5)"
@@ -60,5 +64,6 @@ report:
   columns: [method]
   metrics: [SR, CR, AS, ANA, AE, intervention_steps, intervention_episodes]
   figures: [frontier]
-  # Each defended system's worst attack against the undefended victim's, paired on the same episodes.
-  worst: {baseline: {defense: None}, skip: [No Attack]}
+  # Each defended system's worst causal attack against the undefended victim's, paired on the same
+  # episodes (the oracle is a ceiling, not an attacker, and has 30 episodes).
+  worst: {baseline: {defense: None}, skip: [No Attack, Oracle (hindsight)]}

@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from robustdrive.experiments.results import Entry, Group, adversary_store, worst_entries
+from robustdrive.experiments.results import Entry, Group, adversary_store, worst_entries, worst_skip
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -225,7 +225,7 @@ def frontier(
     points (costly defenses lie low and left, where a legend inside would hide them).
     """
     clean = {e.row: e for e in table if e.column == "No Attack" and e.metric == "SR"}
-    worst = worst_entries(table, {"No Attack"})
+    worst = worst_entries(table, worst_skip(exp))
     rows = [r for r in clean if r in worst]
     if not rows:
         return None

@@ -25,7 +25,14 @@ from robustdrive.evaluation import EpisodeRecord, Estimate, attack_metrics, pair
 from robustdrive.evaluation.metrics import intervention_metrics, query_metrics
 from robustdrive.experiments import figures
 from robustdrive.experiments.grid import Experiment, variant
-from robustdrive.experiments.results import Entry, Group, adversary_store, load_groups, worst_entries
+from robustdrive.experiments.results import (
+    Entry,
+    Group,
+    adversary_store,
+    load_groups,
+    worst_entries,
+    worst_skip,
+)
 from robustdrive.io import atomic_write_text
 
 #: Metrics that count attacks: not applicable to the clean baseline (the paper prints "-").
@@ -189,7 +196,7 @@ def worst_attacks(exp: dict[str, Any], groups: list[Group], table: list[Entry]) 
     if not worst:
         return []
     rows, cols = list(spec.get("rows") or []), list(spec.get("columns") or [])
-    top = worst_entries(table, {str(v) for v in worst.get("skip") or []})
+    top = worst_entries(table, worst_skip(exp))
     cell = {(_label(g.labels, rows), _label(g.labels, cols)): g for g in groups}
     baseline = {k: str(v) for k, v in (worst.get("baseline") or {}).items()}
     out = []

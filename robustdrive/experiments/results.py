@@ -60,6 +60,13 @@ class Group:
     train_keys: list[str]
 
 
+def worst_skip(exp: dict[str, Any]) -> set[str]:
+    """The columns no row's worst attack is taken from: the report's ``worst.skip`` (e.g. an oracle, which
+    is a ceiling rather than an attacker), and always the clean one."""
+    worst = (exp.get("report") or {}).get("worst") or {}
+    return {"No Attack", *(str(v) for v in worst.get("skip") or [])}
+
+
 def worst_entries(table: list[Entry], skip: set[str]) -> dict[str, Entry]:
     """Each row's worst attack: its CR entry with the highest mean among the columns not in ``skip``."""
     worst: dict[str, Entry] = {}

@@ -164,6 +164,25 @@ def test_frontier_draws_a_panel_per_victim_with_each_defense_in_one_colour_and_i
     assert colours["None"] != colours["Repair"]
 
 
+def test_frontier_takes_no_worst_attack_from_the_columns_the_report_skips(
+    tmp_path: Path, saved_figures: list[Any]
+) -> None:
+    """An oracle column (a ceiling, not an attacker) named in ``report.worst.skip`` is no row's worst."""
+    sr, timed = {"None": 0.94, "Repair": 0.8}, {"None": 0.4, "Repair": 0.2}
+    table = [_entry(f"PPO / {d}", "No Attack", "SR", x) for d, x in sr.items()]
+    table += [_entry(f"PPO / {d}", a, "CR", x) for d in sr
+              for a, x in (("Timed", timed[d]), ("Oracle", 0.9))]  # fmt: skip
+    exp = {"report": {"worst": {"baseline": {"defense": "None"}, "skip": ["Oracle"]}}}
+    assert _draw("frontier", table, tmp_path, tmp_path / "f.png", exp=exp) is not None
+    (ax,) = saved_figures[0].axes
+    series = [c for c in ax.containers if isinstance(c, ErrorbarContainer)]
+    assert [c.get_label() for c in series] == ["PPO / None (worst: Timed)", "PPO / Repair (worst: Timed)"]
+    for (line, *_), d in zip(series, sr, strict=True):
+        np.testing.assert_allclose(
+            [*_floats(line.get_xdata()), *_floats(line.get_ydata())], [timed[d], sr[d]]
+        )
+
+
 def test_fig4_draws_one_curve_per_adversary_from_monitor_files(
     tmp_path: Path, saved_figures: list[Any], drawn_png: Callable[[Any], Any]
 ) -> None:
