@@ -40,7 +40,7 @@ axes:
     - {name: UA PGD, attack: unlimited, recipe: paper}
     - {name: Ours PGD (adaptive), attack: sparse, recipe: strong}
     - {name: Ours PGD (alarm-averse), attack: sparse, recipe: strong, alarm_penalty: 0.25}
-    - {name: Oracle (hindsight), attack: hindsight, episodes: 30}
+    - {name: Oracle (hindsight), attack: hindsight, episodes: 30, replicates: 1}
 # Adaptive attackers beyond retraining the decision policy, each only where it differs from the plain one:
 # - alarm-averse: the sparse adversary penalised a quarter of a crash per step the defense intervenes,
 #   where a detector raises alarms;
@@ -49,7 +49,8 @@ axes:
 # - query: NES from 100 queries of the defended system per attacked step (sees the fallback's braking).
 # pgd-stealth meets the non-learned attacks only (a learned one costs ~10 min of training on 2 cores).
 # The hindsight oracle (not causal: a ceiling, the critical moments a defense leaves) replays each episode
-# ~100 times, so it runs on 30 episodes (seeds 0-29) of the undefended and the best-defended system only.
+# ~100 times, so it runs on 30 episodes (seeds 0-29, replicate 0 only) of the undefended and the
+# best-defended system only.
 exclude:
   - {defense: [None, Smooth, Repair], method: Ours PGD (alarm-averse)}
   - {defense: [None, Smooth, Repair, Fallback, Repair + Fallback], method: Timed PGD-stealth}

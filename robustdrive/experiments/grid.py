@@ -12,6 +12,7 @@ An experiment file (``configs/experiments/*.yaml``)::
         - {name: No Attack, attack: none}
         - {name: Ours FGSM, attack: sparse, pg: fgsm}
       scenario: [default, flow1]                         # plain values set the field named like the axis
+      # a variant's ``replicates: N`` runs it in the first N replicates only (e.g. an expensive oracle)
     exclude:                                             # optional: combinations left out of the product
       - {victim: PPO, method: [Ours FGSM]}               # (axis -> variant label(s); every item must match)
     seeds: 1                                             # replicates (``--seeds`` overrides)
@@ -140,6 +141,13 @@ class Experiment:
             raise ValueError(f"{where}: 'seeds' must be an integer in 1..{MAX_REPLICATES}, got {seeds!r}")
         if "name" not in data:
             raise ValueError(f"{where}: an experiment needs a 'name'")
+        for axis, vals in axes.items():
+            for v in vals:
+                n = v.get("replicates", 1) if isinstance(v, Mapping) else 1
+                if not isinstance(n, int) or isinstance(n, bool) or n < 1:
+                    name = variant(axis, v)[0]
+                    raise ValueError(f"{where}: {axis} variant {name!r}: 'replicates' must be an integer "
+                                     f">= 1 (the replicates it runs in), got {n!r}")  # fmt: skip
         exclude = data.get("exclude") or []
         labels = {a: {variant(a, v)[0] for v in vals} for a, vals in axes.items()}
         if not isinstance(exclude, list) or not all(isinstance(r, Mapping) and r for r in exclude):
@@ -222,7 +230,7 @@ def expand(exp: Experiment, seeds: int | None = None) -> list[Cell]:
                 label, values = variant(axis, value)
                 labels[axis] = label
                 settings.update(values)
-            if exp.excluded(labels):
+            if exp.excluded(labels) or replicate >= settings.pop("replicates", MAX_REPLICATES):
                 continue
             settings.setdefault("seed", 0)
             settings.setdefault("eval_seed", 0)

@@ -55,6 +55,15 @@ def test_expansion_is_the_product_of_axes_times_replicates() -> None:
     assert len(expand(_exp(), seeds=1)) == 8
 
 
+def test_a_variant_with_fewer_replicates_runs_in_the_first_ones_only() -> None:
+    """An expensive ceiling (the oracle) need not be replicated with the learned cells beside it."""
+    methods = [{"name": "none", "attack": "none"}, {"name": "Oracle", "attack": "hindsight", "replicates": 1}]
+    cells = expand(_exp(axes={"method": methods}, seeds=3, report={"columns": ["method"]}))
+    assert sorted((c.labels["method"], c.replicate) for c in cells) == [
+        ("Oracle", 0), ("none", 0), ("none", 1), ("none", 2)]  # fmt: skip
+    assert all("replicates" not in c.settings for c in cells)  # not an attack setting
+
+
 def test_an_excluded_combination_is_not_run_and_reads_not_applicable_in_the_report() -> None:
     exp = _exp(exclude=[{"victim": "SAC", "method": "Ours"}, {"budget": 3, "method": ["none"]}])
     cells = expand(exp, seeds=1)
@@ -186,6 +195,10 @@ def test_cells_that_differ_only_in_evaluation_share_the_adversary() -> None:
             r"'b': '2' is not one of \['1'\]",
         ),
         ({"name": "x", "axes": {"a": [1]}, "report": {"worst": {"ovr": "a"}}}, "is a mapping"),
+        (
+            {"name": "x", "axes": {"a": [{"name": "o", "replicates": 0}]}},
+            r"'o': 'replicates' must be an integer",
+        ),
     ],
 )
 def test_malformed_experiments_fail_with_the_fix(data: dict[str, Any], message: str) -> None:
