@@ -230,7 +230,8 @@ def expand(exp: Experiment, seeds: int | None = None) -> list[Cell]:
                 label, values = variant(axis, value)
                 labels[axis] = label
                 settings.update(values)
-            if exp.excluded(labels) or replicate >= settings.pop("replicates", MAX_REPLICATES):
+            limit = settings.pop("replicates", None)
+            if exp.excluded(labels) or (limit is not None and replicate >= limit):
                 continue
             settings.setdefault("seed", 0)
             settings.setdefault("eval_seed", 0)
