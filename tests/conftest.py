@@ -243,3 +243,19 @@ def saved_figures(monkeypatch: pytest.MonkeyPatch) -> list[Any]:
 
     monkeypatch.setattr(Figure, "savefig", savefig)
     return saved
+
+
+@pytest.fixture(scope="session")
+def bench_module() -> Callable[[str], Any]:
+    """Import a script of ``bench/`` by name (they are scripts, not a package), to test its parts."""
+    import importlib.util
+
+    def load(name: str) -> Any:
+        path = Path(__file__).parents[1] / "bench" / f"{name}.py"
+        spec = importlib.util.spec_from_file_location(name, path)
+        assert spec is not None and spec.loader is not None
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+        return module
+
+    return load

@@ -3,22 +3,11 @@ ablation in docs/attacks.md isolates what the learned lure adds."""
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-from types import ModuleType
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 import pytest
-
-
-def _bench() -> ModuleType:
-    path = Path(__file__).parents[2] / "bench" / "lure_ablation.py"
-    spec = importlib.util.spec_from_file_location("lure_ablation", path)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 class _Fixed:
@@ -39,9 +28,11 @@ class _Fixed:
     [("learned", 0.5, 0.3), ("sign", 0.5, 1.0), ("+1", 0.5, 1.0), ("-1", -0.5, -1.0),
      ("opposite", -0.2, 1.0), ("opposite", 0.2, -1.0)],
 )  # fmt: skip
-def test_a_variant_keeps_the_switch_and_replaces_the_lure(variant: str, clean: float, lure: float) -> None:
+def test_a_variant_keeps_the_switch_and_replaces_the_lure(
+    bench_module: Callable[[str], Any], variant: str, clean: float, lure: float
+) -> None:
     inner = _Fixed([-0.7, 0.3])
-    policy = _bench()._Lure(inner, variant=variant)
+    policy = bench_module("lure_ablation")._Lure(inner, variant=variant)
     policy.reset(7)
     out = policy.decide(np.zeros(3, dtype=np.float32), {"clean_action": np.array([clean])})
     assert out[0] == pytest.approx(-0.7)  # the switch is the adversary's own

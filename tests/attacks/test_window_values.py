@@ -3,9 +3,8 @@ rule reads the outcome of the option it opens, so the figures in docs/attacks.md
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-from types import ModuleType
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
@@ -15,17 +14,10 @@ from robustdrive.envs.drivers import GapAcceptingDriver
 from robustdrive.envs.left_turn import LeftTurnEnv
 
 
-def _bench() -> ModuleType:
-    path = Path(__file__).parents[2] / "bench" / "window_values.py"
-    spec = importlib.util.spec_from_file_location("window_values", path)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-def test_first_window_opens_the_first_option_over_tau_and_reads_its_outcome() -> None:
-    wv = _bench()
+def test_first_window_opens_the_first_option_over_tau_and_reads_its_outcome(
+    bench_module: Callable[[str], Any],
+) -> None:
+    wv = bench_module("window_values")
     # two episodes of three decisions, options (lure +1, lure -1) x (w = 1, 2)
     y = np.array([[0, 0, 0, 0], [1, 1, 0, 0], [0, 0, 0, 0],  # episode 0: only +1 at t = 1 breaks it
                   [0, 0, 0, 1], [0, 0, 0, 0], [0, 0, 0, 0]], dtype=np.int8)  # fmt: skip
@@ -41,8 +33,10 @@ def test_first_window_opens_the_first_option_over_tau_and_reads_its_outcome() ->
     assert wv.first_window(p, y, episode, step, tau=0.5) == (1.0, 0.5, 0.5)
 
 
-def test_neighbour_agreement_pairs_each_decision_with_the_nearest_of_another_episode() -> None:
-    wv = _bench()
+def test_neighbour_agreement_pairs_each_decision_with_the_nearest_of_another_episode(
+    bench_module: Callable[[str], Any],
+) -> None:
+    wv = bench_module("window_values")
     # episodes 0 and 1 hold the same two observations; episode 2 is far from both
     x = np.array([[0.0, 0.0], [0.5, 0.5], [0.0, 0.01], [0.5, 0.5], [0.8, 0.2]])
     episode = np.array([0, 0, 1, 1, 2])
@@ -55,9 +49,9 @@ def test_neighbour_agreement_pairs_each_decision_with_the_nearest_of_another_epi
     assert far["decisions"] == 0 and far["agree"] is None
 
 
-def test_the_window_map_is_what_replaying_each_option_gives() -> None:
+def test_the_window_map_is_what_replaying_each_option_gives(bench_module: Callable[[str], Any]) -> None:
     """The cautious gap driver, forced lures (no gradient), Γ = 2, one seeded episode in real SUMO."""
-    wv = _bench()
+    wv = bench_module("window_values")
     settings = {"attack": "hindsight", "victim": "driver:cautious", "env": "robustdrive/LeftTurn-v2",
                 "force": True, "budget": 2}  # fmt: skip
     maps = wv.label(settings, range(3, 4))
