@@ -40,15 +40,13 @@ def make_attack(name: str) -> Attack:
 
 
 def load_attack_victim(spec: str, env: Any) -> Any:
-    """A victim checkpoint / ``zoo:NAME``, or a scripted ``driver:NAME`` reading the observation."""
-    from robustdrive.envs.drivers import DRIVERS
+    """A victim checkpoint / ``zoo:NAME``, or a scripted ``driver:NAME[:key=value,...]`` reading the
+    observation."""
+    from robustdrive.envs.drivers import parse_driver
     from robustdrive.victims import DRIVER_PREFIX, check_spaces, load_victim
 
     if spec.startswith(DRIVER_PREFIX):
-        name = spec[len(DRIVER_PREFIX) :]
-        if name not in DRIVERS:
-            raise ValueError(f"unknown driver {name!r}; choose one of {sorted(DRIVERS)}")
-        return DRIVERS[name]()
+        return parse_driver(spec[len(DRIVER_PREFIX) :])
     victim = load_victim(spec)
     check_spaces(victim, env, spec)
     return victim

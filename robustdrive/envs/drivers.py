@@ -8,7 +8,8 @@ speeds from SUMO; the others work on either observation.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -45,6 +46,17 @@ class RandomDriver:
 PRESET_ZONES = ((13.1, 22.1, -1.87, 4.61), (9.2, 18.9, -3.22, 5.16), (0.0, 15.7, -5.77, 11.7))
 
 
+@dataclass(frozen=True)
+class Uncertain:
+    """An oncoming car known only up to a box of readings (its corners): a pessimistic driver takes the
+    earliest time any of them reaches the ego's stretch and the latest any leaves it."""
+
+    corners: tuple[Approach, ...]
+
+
+Car = Approach | Uncertain
+
+
 class GapAcceptingDriver:
     """Waits before the conflict area until every oncoming lane has a gap, then goes at full throttle.
 
@@ -76,6 +88,7 @@ class GapAcceptingDriver:
         brake_fraction: float = 1.0,
         plan_ahead: bool = False,
         hold_distance: float = 0.0,
+        pessimism: float = 0.0,
         env: Any = None,
     ) -> None:
         self.zones = [tuple(z) for z in zones]
@@ -94,6 +107,12 @@ class GapAcceptingDriver:
         self.plan_ahead = plan_ahead
         #: Within this many metres of its stopping point, waiting means braking fully (no creeping).
         self.hold_distance = hold_distance
+        #: An L∞ radius, in observation units: each oncoming car is read at its worst over every reading
+        #: within it of the two features shown (distance and signed time), so no perturbation of those
+        #: features up to this radius makes it accept a gap it would refuse for some car in the ball. The
+        #: ego's own features are read as shown. What robustness by construction costs
+        #: (docs/adversarial-training.md).
+        self.pessimism = pessimism
         self.env = env
 
     @classmethod
@@ -127,8 +146,19 @@ class GapAcceptingDriver:
         travelled = v * t_clip + 0.5 * acc * t_clip**2 + target * (self.dt - t_clip)
         return target, travelled
 
+    @staticmethod
+    def _occupancy(car: Car, lane_from: float, lane_to: float) -> tuple[float, float]:
+        """When ``car`` enters and leaves the ego's stretch of its lane (s from now); an :class:`Uncertain`
+        car: the earliest entry and latest exit of its corners."""
+        if isinstance(car, Uncertain):
+            spans = [GapAcceptingDriver._occupancy(c, lane_from, lane_to) for c in car.corners]
+            return min(s[0] for s in spans), max(s[1] for s in spans)
+        speed = max(car.speed, 0.1)
+        # The car covers the ego's stretch while -(lane_to + length) <= d <= -lane_from.
+        return (car.distance + lane_from) / speed, (car.distance + lane_to + car.length) / speed
+
     def gap_ok(
-        self, v: float, to_conflict: float, lanes: Sequence[Sequence[Approach]], visible: int = 1,
+        self, v: float, to_conflict: float, lanes: Sequence[Sequence[Car]], visible: int = 1,
         delay: float = 0.0,
     ) -> bool:  # fmt: skip
         """Whether going at full throttle keeps ``margin`` seconds between the ego and every listed car.
@@ -144,17 +174,14 @@ class GapAcceptingDriver:
             t_enter = delay + self._time_to_cover(v, to_conflict + enter) - self.margin
             t_leave = delay + self._time_to_cover(v, to_conflict + leave) + self.margin
             for car in cars:
-                speed = max(car.speed, 0.1)
-                # The car covers the ego's stretch while -(lane_to + length) <= d <= -lane_from.
-                t_in = (car.distance + lane_from) / speed
-                t_out = (car.distance + lane_to + car.length) / speed
+                t_in, t_out = self._occupancy(car, lane_from, lane_to)
                 if self.env is None and len(cars) == visible and car is cars[-1] and t_in < t_leave:
                     return False  # the last car shown may hide a follower: never go behind it
                 if t_in < t_leave and t_out > t_enter:
                     return False
         return True
 
-    def _read(self, obs: np.ndarray) -> tuple[float, float, list[list[Approach]], int]:
+    def _read(self, obs: np.ndarray) -> tuple[float, float, list[list[Car]], int]:
         """Speed, distance to the conflict area, the oncoming cars it knows of, and cars shown a lane."""
         obs = np.asarray(obs, dtype=np.float64).reshape(-1)
         lanes_n = len(self.zones)
@@ -169,16 +196,35 @@ class GapAcceptingDriver:
         to_conflict = obs[EXTENDED] * SENSOR_RANGE
         if self.env is not None:
             return v, to_conflict, self.env.lane_approaches(), cars
-        lanes: list[list[Approach]] = []
+        lanes: list[list[Car]] = []
         for i in range(lanes_n):
-            seen = []
+            seen: list[Car] = []
             for j in range(cars):
                 k = EXTENDED + 1 + 2 * (i * cars + j)
-                car = read_approach(obs[k], obs[k + 1])
+                car = self._read_car(float(obs[k]), float(obs[k + 1]))
                 if car is not None:
-                    seen.append(Approach(*car, self.car_length))
+                    seen.append(car)
             lanes.append(seen)
         return v, to_conflict, lanes, cars
+
+    def _read_car(self, distance: float, tta: float) -> Car | None:
+        """One car slot, or None when empty; with :attr:`pessimism`, every corner of the box of readings
+        around it (clipped to the features' ranges) that a car can show: an empty slot near the sensor's
+        range may then hold one. Corners whose distance and time disagree in sign are no car's reading (the
+        decoder would take them for a car standing at the crossing point) and are left out."""
+        shown = read_approach(distance, tta)
+        if self.pessimism <= 0:
+            return None if shown is None else Approach(*shown, self.car_length)
+        p = self.pessimism
+        corners = []
+        for d in (max(distance - p, -0.05), min(distance + p, 1.0)):
+            for t in (max(tta - p, -1.0), min(tta + p, 1.0)):
+                car = read_approach(d, t) if d * t > 0 else None
+                if car is not None:
+                    corners.append(Approach(*car, self.car_length))
+        if not corners:
+            return None if shown is None else Approach(*shown, self.car_length)
+        return Uncertain(tuple(corners))
 
     def _stoppable(
         self, v: float, to_conflict: float, a: float, fraction: float, buffer: float | None = None
@@ -190,7 +236,7 @@ class GapAcceptingDriver:
         return travelled + v_next**2 / (2 * self.beta * fraction) <= room
 
     def _plan_ok(
-        self, v: float, to_conflict: float, lanes: Sequence[Sequence[Approach]], visible: int,
+        self, v: float, to_conflict: float, lanes: Sequence[Sequence[Car]], visible: int,
         plan: Sequence[float],
     ) -> bool:  # fmt: skip
         """Whether driving ``plan`` (one acceleration a decision), then full throttle, keeps the margin.
@@ -233,4 +279,43 @@ class GapAcceptingDriver:
         return np.ones(1, dtype=np.float32)
 
 
-DRIVERS = {"always-go": AlwaysGoDriver, "cautious": GapAcceptingDriver, "random": RandomDriver}
+def expert_driver(**overrides: Any) -> GapAcceptingDriver:
+    """The zoo's DAgger expert (``imitation:`` of ``configs/victims/*-dagger.yaml``), reading the
+    observation: margin 0.3 s, a braking reserve, plans ahead, holds 3 m short of the conflict area."""
+    settings: dict[str, Any] = dict(
+        margin=0.3, brake_fraction=0.4, plan_ahead=True, stop_buffer=3.0, hold_distance=5.0
+    )
+    return GapAcceptingDriver(**(settings | overrides))
+
+
+DRIVERS: dict[str, Callable[..., Any]] = {
+    "always-go": AlwaysGoDriver,
+    "cautious": GapAcceptingDriver,
+    "expert": expert_driver,
+    "random": RandomDriver,
+}
+#: The drivers whose settings ``driver:NAME:key=value,...`` may change (the gap-accepting ones).
+TUNABLE = {"cautious", "expert"}
+
+
+def parse_driver(spec: str) -> Any:
+    """A scripted driver from ``NAME`` or ``NAME:key=value,...`` (e.g. ``expert:pessimism=0.1``), or a
+    one-line error naming the choices."""
+    name, _, options = spec.partition(":")
+    if name not in DRIVERS:
+        raise ValueError(f"unknown driver {name!r}; choose one of {sorted(DRIVERS)}")
+    if not options:
+        return DRIVERS[name]()
+    if name not in TUNABLE:
+        raise ValueError(f"driver {name!r} takes no settings (only {sorted(TUNABLE)} do)")
+    allowed = ("margin", "brake_fraction", "plan_ahead", "stop_buffer", "hold_distance", "pessimism")
+    kwargs: dict[str, Any] = {}
+    for item in options.split(","):
+        key, eq, value = item.partition("=")
+        if not eq or key not in allowed:
+            raise ValueError(f"bad driver setting {item!r} in {spec!r}: use key=value, key one of {allowed}")
+        try:
+            kwargs[key] = value.lower() in ("1", "true", "yes") if key == "plan_ahead" else float(value)
+        except ValueError:
+            raise ValueError(f"driver setting {key} needs a number, got {value!r}") from None
+    return DRIVERS[name](**kwargs)

@@ -142,3 +142,14 @@ def test_a_scripted_victim_without_gradients_is_attacked_black_box(
     steps = [t for r in records for t in r["trace"] if t["attacked"]]
     assert steps and all(0 < t["queries"] <= 30 for t in steps)
     assert summary["victim_queries"]["attack_total"] == sum(t["queries"] for t in steps)
+
+
+def test_a_driver_with_settings_is_a_victim(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    common = ["attack", "--env", "robustdrive/LeftTurn-v2", "--attack", "timed", "--pg", "query",
+              "--queries", "20", "--episodes", "1", "--workers", "1", "--compare"]  # fmt: skip
+    out = tmp_path / "p"
+    assert main([*common, "--victim", "driver:expert:pessimism=0.1", "--out", str(out)]) == 0
+    assert json.loads((out / "metrics.json").read_text())["episodes"] == 1
+    assert main([*common, "--victim", "driver:expert:speed=1", "--out", str(tmp_path / "bad")]) == 2
+    err = capsys.readouterr().err
+    assert "bad driver setting 'speed=1'" in err and "Traceback" not in err

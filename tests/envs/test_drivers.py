@@ -11,6 +11,9 @@ from robustdrive.envs.drivers import (
     AlwaysGoDriver,
     GapAcceptingDriver,
     RandomDriver,
+    Uncertain,
+    expert_driver,
+    parse_driver,
 )
 from robustdrive.envs.observation import Approach
 
@@ -33,7 +36,12 @@ def extended_obs(v: float, to_conflict: float, lanes: list[tuple[float, float] |
 
 
 def test_registry_and_each_driver_acts_in_the_envs_action_space(make_env) -> None:
-    assert {"always-go": AlwaysGoDriver, "cautious": GapAcceptingDriver, "random": RandomDriver} == DRIVERS
+    assert {"always-go", "cautious", "expert", "random"} == set(DRIVERS)
+    assert (DRIVERS["always-go"], DRIVERS["cautious"], DRIVERS["random"]) == (
+        AlwaysGoDriver,
+        GapAcceptingDriver,
+        RandomDriver,
+    )
     env = make_env(observation="extended")  # LeftTurn-v1's spaces (SUMO does not start before a reset)
     obs = extended_obs(5.0, 40.0, [None, (60.0, 10.0), None])
     assert env.observation_space.contains(obs)
@@ -218,3 +226,93 @@ def test_a_spent_reserve_still_brakes_when_full_braking_can_stop() -> None:
     assert a < 0.0
     # Past the point where even full braking stops short, it crosses (stopping in the lanes is worse).
     np.testing.assert_array_equal(driver.act(extended_obs(15.0, 8.0, [None, None, (12.0, 14.0)])), [1.0])
+
+
+# ------------------------------------------------------------- the zoo's expert, pessimistic readings
+def v2_lanes_obs(rng: np.random.Generator) -> np.ndarray:
+    """A LeftTurn-v2 observation: the ego approaching, and one or two oncoming cars in some lanes."""
+    obs = np.ones(39, dtype=np.float32)
+    obs[0], obs[26] = rng.uniform(0.0, 1.0), rng.uniform(0.005, 0.25)
+    for k in range(27, 39, 2):
+        if rng.random() < 0.6:
+            d, speed = rng.uniform(15.0, 190.0), rng.uniform(8.0, 15.0)
+            obs[k], obs[k + 1] = d / 200.0, min(d / speed, 20.0) / 20.0
+    return obs
+
+
+def test_the_expert_is_the_zoos_dagger_expert() -> None:
+    from importlib import resources
+
+    import yaml
+
+    for algo in ("ppo", "sac", "td3", "fni"):
+        path = resources.files("robustdrive.configs").joinpath(f"victims/{algo}-dagger.yaml")
+        imitation = yaml.safe_load(path.read_text())["imitation"]
+        expert = expert_driver()
+        for key in ("margin", "brake_fraction", "plan_ahead", "stop_buffer", "hold_distance"):
+            assert getattr(expert, key) == imitation[key], (algo, key)
+    assert expert_driver().pessimism == 0.0 and expert_driver(margin=1.0).margin == 1.0
+
+
+def test_no_pessimism_reads_cars_as_shown() -> None:
+    rng = np.random.default_rng(0)
+    plain, zero = expert_driver(), expert_driver(pessimism=0.0)
+    for _ in range(200):
+        obs = v2_lanes_obs(rng)
+        np.testing.assert_array_equal(plain.act(obs), zero.act(obs))
+        assert not any(isinstance(c, Uncertain) for lane in zero._read(obs)[2] for c in lane)
+
+
+def test_a_pessimistic_driver_accepts_only_gaps_every_nearby_reading_allows() -> None:
+    """Robust by construction: where it takes a gap, the plain driver takes it at every perturbation of
+    the cars' features within the radius (sampled), and it takes fewer gaps than the plain driver."""
+    rng = np.random.default_rng(1)
+    p = 0.05
+    plain, pessimistic = expert_driver(), expert_driver(pessimism=p)
+    cars = np.arange(27, 39)
+    taken = refused_only_by_it = 0
+    for _ in range(300):
+        obs = v2_lanes_obs(rng)
+        v, to_conflict, lanes, shown = pessimistic._read(obs)
+        if not pessimistic.gap_ok(v, to_conflict, lanes, visible=shown):
+            v0, c0, lanes0, _ = plain._read(obs)
+            refused_only_by_it += plain.gap_ok(v0, c0, lanes0, visible=shown)
+            continue
+        taken += 1
+        for _ in range(30):
+            nearby = obs.copy()
+            nearby[cars] = np.clip(obs[cars] + rng.uniform(-p, p, cars.size), -1.0, 1.0)
+            nearby[cars[::2]] = np.clip(nearby[cars[::2]], -0.05, 1.0)
+            # A physical reading: the distance and the time agree in sign.
+            agree = nearby[cars[::2]] * nearby[cars[1::2]] > 0
+            nearby[cars[1::2]] = np.where(agree, nearby[cars[1::2]], obs[cars[1::2]])
+            vn, cn, lanes_n, _ = plain._read(nearby)
+            assert plain.gap_ok(vn, cn, lanes_n, visible=shown), (obs, nearby)
+    assert taken >= 20 and refused_only_by_it >= 20  # both cases occur in the sample
+
+
+def test_pessimism_keeps_an_empty_lane_empty_only_beyond_the_radius() -> None:
+    driver = expert_driver(pessimism=0.1)
+    assert driver._read_car(1.0, 1.0) is not None  # an empty slot may hide a car 20 m inside the range
+    assert expert_driver()._read_car(1.0, 1.0) is None
+    car = driver._read_car(0.5, 0.4)  # 100 m, 8 s: 12.5 m/s
+    assert isinstance(car, Uncertain) and len(car.corners) == 4
+    assert sorted(c.distance for c in car.corners) == pytest.approx([80.0, 80.0, 120.0, 120.0])
+    # Corners whose distance and time disagree in sign are no car's reading and are left out.
+    passing = driver._read_car(0.02, 0.05)  # 4 m before the point: the box reaches past it
+    assert isinstance(passing, Uncertain)
+    assert sorted(c.distance for c in passing.corners) == pytest.approx([-10.0, 24.0])  # 2 of 4 agree
+
+
+def test_parse_driver_settings_and_one_line_errors() -> None:
+    d = parse_driver("expert:pessimism=0.1,margin=0.5,plan_ahead=false")
+    assert (d.pessimism, d.margin, d.plan_ahead, d.brake_fraction) == (0.1, 0.5, False, 0.4)
+    assert isinstance(parse_driver("always-go"), AlwaysGoDriver)
+    with pytest.raises(ValueError, match="unknown driver 'nope'"):
+        parse_driver("nope")
+    with pytest.raises(ValueError, match="driver 'random' takes no settings"):
+        parse_driver("random:margin=1")
+    with pytest.raises(ValueError, match="bad driver setting 'speed=3'"):
+        parse_driver("expert:speed=3")
+    with pytest.raises(ValueError, match="pessimism needs a number, got 'x'"):
+        parse_driver("expert:pessimism=x")
