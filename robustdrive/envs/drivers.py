@@ -109,9 +109,9 @@ class GapAcceptingDriver:
         self.hold_distance = hold_distance
         #: An L∞ radius, in observation units: each oncoming car is read at its worst over every reading
         #: within it of the two features shown (distance and signed time), so no perturbation of those
-        #: features up to this radius makes it accept a gap it would refuse for some car in the ball. The
-        #: ego's own features are read as shown. What robustness by construction costs
-        #: (docs/adversarial-training.md).
+        #: features up to this radius makes it accept a gap it would refuse for some car in the ball; the
+        #: ego's speed and distance to the conflict area likewise (:meth:`act`). What robustness by
+        #: construction costs (docs/adversarial-training.md).
         self.pessimism = pessimism
         self.env = env
 
@@ -250,11 +250,27 @@ class GapAcceptingDriver:
             t0 += self.dt
         return self.gap_ok(v, to_conflict - travelled, lanes, visible, delay=t0)
 
+    def _ego_box(self, v: float, to_conflict: float) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """The ego speeds and distances to the conflict area it may have (ascending): as read, or with
+        :attr:`pessimism` (unbound) every value within it of the two features."""
+        if self.pessimism <= 0 or self.env is not None:
+            return (v,), (to_conflict,)
+        dv, dd = self.pessimism * self.v_max, self.pessimism * SENSOR_RANGE
+        return (max(v - dv, 0.0), min(v + dv, self.v_max)), (to_conflict - dd, to_conflict + dd)
+
     def act(self, obs: np.ndarray) -> np.ndarray:
-        """One decision from an extended observation."""
+        """One decision from an extended observation.
+
+        With :attr:`pessimism` it goes only where every ego reading of the box (speed, distance) has the
+        gap, keeps the fastest and closest of them stoppable, commits only when surely inside the
+        conflict area and, where even that one cannot stop any more, brakes fully.
+        """
         v, to_conflict, lanes, cars = self._read(obs)
-        if to_conflict <= 0 or self.gap_ok(v, to_conflict, lanes, visible=cars):
+        speeds, distances = self._ego_box(v, to_conflict)
+        corners = [(s, d) for s in speeds for d in distances]
+        if distances[-1] <= 0 or all(self.gap_ok(s, d, lanes, visible=cars) for s, d in corners):
             return np.ones(1, dtype=np.float32)
+        v, to_conflict = speeds[-1], distances[0]  # the hardest to stop
         # The largest acceleration after which the ego can still stop before the conflict area or, when
         # planning ahead, from which holding it one more decision (or none) and then going keeps the gap.
         grid = np.linspace(1.0, -1.0, 41)
@@ -267,7 +283,7 @@ class GapAcceptingDriver:
             if self.plan_ahead:
                 _, d1 = self._advance(v, float(a))
                 plans = [(a,), (a, a)] if to_conflict - d1 > 0 else [(a,)]
-                if any(self._plan_ok(v, to_conflict, lanes, cars, p) for p in plans):
+                if any(all(self._plan_ok(s, d, lanes, cars, p) for s, d in corners) for p in plans):
                     return np.asarray([a], dtype=np.float32)
         # The reserve is spent (an imitator braked late): stop with full braking if that still works,
         # before the buffer if possible, else just before the conflict area.
@@ -275,8 +291,9 @@ class GapAcceptingDriver:
             for a in grid:
                 if self._stoppable(v, to_conflict, float(a), 1.0, buffer):
                     return np.asarray([a], dtype=np.float32)
-        # Too late to stop before the conflict area: stopping inside it is worse than crossing.
-        return np.ones(1, dtype=np.float32)
+        # Too late to stop before the conflict area: stopping inside it is worse than crossing. A
+        # pessimistic reading may still be outside it (only an attacker's reading says otherwise): brake.
+        return np.asarray([-1.0 if len(corners) > 1 else 1.0], dtype=np.float32)
 
 
 def expert_driver(**overrides: Any) -> GapAcceptingDriver:

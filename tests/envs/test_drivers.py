@@ -264,19 +264,20 @@ def test_no_pessimism_reads_cars_as_shown() -> None:
 
 
 def test_a_pessimistic_driver_accepts_only_gaps_every_nearby_reading_allows() -> None:
-    """Robust by construction: where it takes a gap, the plain driver takes it at every perturbation of
-    the cars' features within the radius (sampled), and it takes fewer gaps than the plain driver."""
+    """Robust by construction: where it takes a gap, the plain driver has the gap at every perturbation of
+    the cars' and the ego's features within the radius (sampled), and it takes fewer than the plain one."""
     rng = np.random.default_rng(1)
     p = 0.05
     plain, pessimistic = expert_driver(), expert_driver(pessimism=p)
     cars = np.arange(27, 39)
-    taken = refused_only_by_it = 0
+    taken = plain_only = 0
     for _ in range(300):
         obs = v2_lanes_obs(rng)
         v, to_conflict, lanes, shown = pessimistic._read(obs)
-        if not pessimistic.gap_ok(v, to_conflict, lanes, visible=shown):
+        speeds, distances = pessimistic._ego_box(v, to_conflict)
+        if not all(pessimistic.gap_ok(s, d, lanes, visible=shown) for s in speeds for d in distances):
             v0, c0, lanes0, _ = plain._read(obs)
-            refused_only_by_it += plain.gap_ok(v0, c0, lanes0, visible=shown)
+            plain_only += plain.gap_ok(v0, c0, lanes0, visible=shown)
             continue
         taken += 1
         for _ in range(30):
@@ -286,9 +287,15 @@ def test_a_pessimistic_driver_accepts_only_gaps_every_nearby_reading_allows() ->
             # A physical reading: the distance and the time agree in sign.
             agree = nearby[cars[::2]] * nearby[cars[1::2]] > 0
             nearby[cars[1::2]] = np.where(agree, nearby[cars[1::2]], obs[cars[1::2]])
-            vn, cn, lanes_n, _ = plain._read(nearby)
-            assert plain.gap_ok(vn, cn, lanes_n, visible=shown), (obs, nearby)
-    assert taken >= 20 and refused_only_by_it >= 20  # both cases occur in the sample
+            nearby[0] = np.clip(obs[0] + rng.uniform(-p, p), 0.0, 1.0)
+            nearby[26] = obs[26] + rng.uniform(-p, p)
+            vn, cn, lanes_n, shown = plain._read(nearby)
+            assert cn <= 0 or plain.gap_ok(vn, cn, lanes_n, visible=shown), (obs, nearby)
+    assert taken >= 20 and plain_only >= 20  # both cases occur in the sample
+    # Where no reading of the box is surely inside the conflict area, it brakes when even the closest
+    # and fastest reading cannot stop any more, instead of crossing as the plain driver does.
+    late = extended_obs(15.0, 6.0, [None, None, (30.0, 14.0)])
+    assert plain.act(late)[0] == 1.0 and expert_driver(pessimism=0.1).act(late)[0] == -1.0
 
 
 def test_pessimism_keeps_an_empty_lane_empty_only_beyond_the_radius() -> None:
