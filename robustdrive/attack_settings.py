@@ -44,7 +44,11 @@ class AttackSettings:
     #: Victim checkpoint or ``zoo:NAME``.
     victim: str = field(
         default="zoo:ppo-paper",
-        metadata=_flag("checkpoint .zip, zoo:NAME (robustdrive zoo list) or driver:cautious", required=True),
+        metadata=_flag(
+            "checkpoint .zip, zoo:NAME (robustdrive zoo list) or a scripted driver:NAME[:key=value,...] "
+            "(e.g. driver:expert:pessimism=0.05)",
+            required=True,
+        ),
     )
     #: Gymnasium id of the driving env (``None``: inferred from the victim's observation size).
     env: str | None = field(default=None, metadata=_flag("env id (default: from the victim's obs size)"))
