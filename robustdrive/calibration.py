@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from robustdrive.envs import LeftTurnEnv, load_scenario
-from robustdrive.envs.drivers import DRIVERS, GapAcceptingDriver, RandomDriver
+from robustdrive.envs.drivers import GapAcceptingDriver, RandomDriver, parse_driver
 from robustdrive.evaluation import episode_metrics, rollout
 from robustdrive.evaluation.rollout import Policy
 from robustdrive.io import atomic_write_text, stable_hash
@@ -44,14 +44,13 @@ class Row:
 
 
 def make_driver(name: str, env: LeftTurnEnv, seed: int = 0) -> Policy:
-    """A scripted driver by name; the gap-accepting one is bound to ``env`` (privileged)."""
-    if name not in DRIVERS:
-        raise ValueError(f"unknown driver {name!r}; choose one of {sorted(DRIVERS)}")
+    """A scripted driver by name (:func:`parse_driver`); the plain gap-accepting one is bound to ``env``
+    (privileged), the random one seeded."""
     if name == "cautious":
         return GapAcceptingDriver.for_env(env)
     if name == "random":
         return RandomDriver(np.random.default_rng(seed))
-    return DRIVERS[name]()
+    return parse_driver(name)
 
 
 def drive(

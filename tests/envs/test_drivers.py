@@ -254,13 +254,19 @@ def test_the_expert_is_the_zoos_dagger_expert() -> None:
     assert expert_driver().pessimism == 0.0 and expert_driver(margin=1.0).margin == 1.0
 
 
-def test_no_pessimism_reads_cars_as_shown() -> None:
+def test_no_pessimism_reads_cars_and_ego_as_shown() -> None:
+    from robustdrive.envs.observation import read_approach
+
     rng = np.random.default_rng(0)
-    plain, zero = expert_driver(), expert_driver(pessimism=0.0)
+    driver = expert_driver()
     for _ in range(200):
         obs = v2_lanes_obs(rng)
-        np.testing.assert_array_equal(plain.act(obs), zero.act(obs))
-        assert not any(isinstance(c, Uncertain) for lane in zero._read(obs)[2] for c in lane)
+        v, to_conflict, lanes, shown = driver._read(obs)
+        assert driver._ego_box(v, to_conflict) == ((v,), (to_conflict,))
+        slots = [read_approach(float(obs[k]), float(obs[k + 1])) for k in range(27, 39, 2)]
+        expected = [[Approach(*c, driver.car_length) for c in slots[2 * i : 2 * i + 2] if c is not None]
+                    for i in range(3)]  # fmt: skip
+        assert shown == 2 and lanes == expected
 
 
 def test_a_pessimistic_driver_accepts_only_gaps_every_nearby_reading_allows() -> None:
