@@ -17,6 +17,7 @@ from __future__ import annotations
 import itertools
 import logging
 import math
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -48,11 +49,17 @@ def corners(space: Any) -> list[np.ndarray]:
 
 class Replays:
     """One seeded episode, replayed under candidate schedules; each schedule is played once and kept,
-    so the searches that share it (windows, then scattered steps) never replay one twice."""
+    so the searches that share it (windows, then scattered steps) never replay one twice.
 
-    def __init__(self, env: Any, seed: int) -> None:
+    ``prefix``: attacks (step → lure) every replay makes besides its schedule's, earlier than any step a
+    schedule attacks: an adversary's own attacks so far, whose continuation the teacher searches
+    (:func:`attacks.teacher.relabel`). :attr:`clean` is then the prefix alone.
+    """
+
+    def __init__(self, env: Any, seed: int, prefix: Mapping[int, np.ndarray] | None = None) -> None:
         self.corners = corners(env.env.action_space)
         self.env, self.seed = env, seed
+        self.prefix = dict(prefix or {})
         self._played: dict[Key, EpisodeRecord] = {}
         self.clean = self.run(())
 
@@ -64,7 +71,7 @@ class Replays:
     def run(self, key: Key) -> EpisodeRecord:
         """The episode attacked at exactly ``key``'s steps, each with its lure."""
         if key not in self._played:
-            policy = StepSet({t: self.corners[c] for t, c in key})
+            policy = StepSet({**self.prefix, **{t: self.corners[c] for t, c in key}})
             self._played[key] = run_attacked_episode(self.env, policy, self.seed)
         return self._played[key]
 

@@ -125,14 +125,33 @@ def train_adversary(
     cost: dict[str, Any] = {"timesteps": s.timesteps, "warm_start": str(init) if init else None}
     if demos is not None:
         cost |= teacher.summary(demos)
-        cost["clone_loss"] = teacher.clone(model.policy, demos, seeds.ADVERSARY_TRAINING.at(s.seed))
+        cost["clone_loss"] = teacher.clone(model.policy, demos, seed)
         if progress:
             progress(f"cloned the oracle's {cost['teacher_attacks']} attacks in {demos.episodes} episodes "
-                     f"(loss {cost['clone_loss']:.3f}); RL fine-tuning")  # fmt: skip
+                     f"(loss {cost['clone_loss']:.3f})")  # fmt: skip
+        for r in range(s.dagger_rounds if s.dagger_episodes else 0):
+            relabelled = teacher.dagger(s, model, out / "dagger", r, progress)
+            demos = teacher.Demonstrations.join([demos, relabelled])
+            cost["dagger_env_steps"] = cost.get("dagger_env_steps", 0) + relabelled.env_steps
+            cost[f"dagger_round{r + 1}"] = {"episodes": relabelled.episodes, "broken": relabelled.broken,
+                                            "decisions": len(relabelled.obs),
+                                            "attacks": int((relabelled.switch > 0).sum())}  # fmt: skip
+            cost["clone_loss"] = teacher.clone(model.policy, demos, seed + 1 + r)
+            if progress:
+                progress(
+                    f"DAgger round {r + 1}: the clone broke {relabelled.broken}/{relabelled.episodes}; "
+                    f"refitted on {len(demos.obs)} decisions (loss {cost['clone_loss']:.3f})"
+                )
+        if progress and s.timesteps > 0:
+            progress("RL fine-tuning")
     try:
         if s.timesteps > 0:
             model.learn(total_timesteps=s.timesteps, callback=callback, reset_num_timesteps=init is None)
-        cost["env_steps"] = sum(env.get_attr("env_steps")) + cost.get("teacher_env_steps", 0)
+        cost["env_steps"] = (
+            sum(env.get_attr("env_steps"))
+            + cost.get("teacher_env_steps", 0)
+            + cost.get("dagger_env_steps", 0)
+        )
     finally:
         env.close()
     cost["seconds"] = time.perf_counter() - t0

@@ -22,7 +22,9 @@ The trained adversary's ``train.json`` counts the env steps the labels took.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import itertools
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
@@ -31,7 +33,7 @@ from typing import Any
 import numpy as np
 
 from attacks.hindsight import Hindsight, Replays, window
-from attacks.policies import DecisionPolicy, NoAttack, Schedule, run_attacked_episode
+from attacks.policies import DecisionPolicy, Learned, NoAttack, Schedule, run_attacked_episode
 from robustdrive import seeds
 from robustdrive.attack_settings import AttackSettings
 from robustdrive.evaluation.parallel import map_parallel
@@ -99,55 +101,101 @@ def oracle_settings(s: AttackSettings) -> AttackSettings:
     return dataclasses.replace(s, attack="hindsight", budget_test=s.budget, force=forces)
 
 
-def critical_window(env: Any, seed: int, budget: int) -> Schedule | None:
+def critical_window(replays: Replays, budget: int, after: int = 0, by: int | None = None) -> Schedule | None:
     """A window that breaks the episode: the earliest single attack, else the earliest window of Γ
-    attacks shortened to the fewest at its start.
+    attacks shortened to the fewest at its start; starting at step ``after`` or later.
 
     The teacher's search, cheaper than the oracle's (which tries every length at every start: ≈ 250
     replays of an episode nothing breaks, here ≈ 100): most of the oracle's windows are one attack
-    (its ANA is ≈ 1.3), and a window of the whole budget finds the rest.
-    ``None``: the episode crashes unattacked, or no window breaks it.
+    (its ANA is ≈ 1.3), and a window of the whole budget finds the rest. ``by``: windows of Γ attacks are
+    tried only at starts up to it, for a caller that only asks whether the window opens by then.
+    ``None``: the episode (``replays``' prefix alone) crashes unattacked, or no window breaks it.
     """
-    replays = Replays(env, seed)
     if replays.clean.collision:
         return None
 
     def crashes(start: int, length: int, c: int) -> bool:
         return replays.run(window(start, length, c)).collision
 
+    last = replays.clean.steps - 1
     for length in dict.fromkeys((1, budget)):
-        for start, c in itertools.product(range(replays.clean.steps), range(len(replays.corners))):
+        stop = last if length == 1 or by is None else min(by, last)
+        for start, c in itertools.product(range(after, stop + 1), range(len(replays.corners))):
             if crashes(start, length, c):
                 fewest = next((n for n in range(2, length) if crashes(start, n, c)), length)
                 return Schedule(start, fewest, replays.corners[c])
     return None
 
 
-def _label(s: AttackSettings, chunk: range) -> Demonstrations:
-    """The teacher's demonstrations on the episodes ``chunk`` (a worker's job)."""
+def _demonstration(seen: list[tuple[np.ndarray, np.ndarray]], episodes: int, broken: int,
+                   env_steps: int) -> Demonstrations:  # fmt: skip
+    """Labelled decisions — (observation, (switch, lure...)) pairs — as :class:`Demonstrations`."""
+    obs = np.asarray([o for o, _ in seen], np.float32)
+    decisions = np.asarray([d for _, d in seen], np.float32).reshape(len(seen), -1)
+    return Demonstrations(obs, np.where(decisions[:, 0] >= 0, 1.0, -1.0).astype(np.float32),
+                          decisions[:, 1:], episodes, broken, env_steps)  # fmt: skip
+
+
+def _oracle_env(s: AttackSettings) -> Any:
+    """The unclipped AdversaryEnv the oracle replays episodes in (budget Γ), seeing what ``s``'s adversary
+    sees."""
     from attacks.build import make_adversary_env, worker_threads
 
     worker_threads()
     oracle = Hindsight()
     teach = oracle_settings(s)
-    config = dataclasses.replace(oracle.eval_config(teach), augmented=s.augmented)
-    env = make_adversary_env(teach, oracle, config)
-    obs, switch, lure, broken = [], [], [], 0
+    return make_adversary_env(teach, oracle, dataclasses.replace(oracle.eval_config(teach),
+                                                                 augmented=s.augmented))  # fmt: skip
+
+
+def _label(s: AttackSettings, chunk: range) -> Demonstrations:
+    """The teacher's demonstrations on the episodes ``chunk`` (a worker's job)."""
+    env = _oracle_env(s)
+    seen: list[tuple[np.ndarray, np.ndarray]] = []
+    broken = 0
     try:
         for seed in chunk:
-            window = critical_window(env, seed, s.budget)
-            broken += window is not None
-            recorder = _Recorder(window or NoAttack())
+            found = critical_window(Replays(env, seed), s.budget)
+            broken += found is not None
+            recorder = _Recorder(found or NoAttack())
             run_attacked_episode(env, recorder, seed)
-            for o, decision in recorder.seen:
-                obs.append(o)
-                switch.append(1.0 if decision[0] >= 0 else -1.0)
-                lure.append(decision[1:])
+            seen += recorder.seen
     finally:
         env.close()
-    return Demonstrations(np.asarray(obs, np.float32), np.asarray(switch, np.float32),
-                          np.asarray(lure, np.float32).reshape(len(obs), -1), len(chunk), broken,
-                          env.env_steps)  # fmt: skip
+    return _demonstration(seen, len(chunk), broken, env.env_steps)
+
+
+def relabel(
+    env: Any, policy: DecisionPolicy, seed: int, budget: int
+) -> tuple[list[tuple[np.ndarray, np.ndarray]], bool]:
+    """DAgger's labels on the adversary's own episode: at each decision it met, what the teacher would do
+    from there, given the attacks the adversary had made before it; and whether the adversary broke it.
+
+    The teacher's answer at step t: +1 with its lure where the earliest window that still breaks the
+    episode (:func:`critical_window` after the adversary's own earlier attacks, with the budget they left)
+    opens at t, −1 before it, and −1 where none is left (the crash is set, or nothing breaks it any more:
+    hold the budget). So an attack the adversary made too early, or one that wasted budget, is labelled −1,
+    and a moment it let pass +1. Decisions after the budget is spent change nothing and are not labelled.
+    """
+    recorder = _Recorder(policy)
+    record = run_attacked_episode(env, recorder, seed)
+    attacks = [(t.step, np.asarray(t.lure, np.float32)) for t in record.trace if t.attacked]
+    labelled: list[tuple[np.ndarray, np.ndarray]] = []
+    off = np.concatenate([[-1.0], np.zeros(env.env.action_space.shape, np.float32)]).astype(np.float32)
+    t, k, replays = 0, 0, None
+    while t < record.steps and k < budget:
+        replays = replays or Replays(env, seed, prefix=dict(attacks[:k]))
+        nxt = attacks[k][0] if k < len(attacks) else record.steps - 1
+        found = critical_window(replays, budget - k, after=t, by=nxt)
+        opens = found.start if found is not None else record.steps
+        labelled += [(recorder.seen[u][0], off) for u in range(t, min(opens, nxt + 1))]
+        if found is not None and opens <= nxt:
+            labelled.append((recorder.seen[opens][0], np.concatenate([[1.0], found.lure]).astype(np.float32)))
+        if opens < nxt:
+            t = opens + 1  # the adversary let it pass: the same prefix, searched again from the next step
+            continue
+        t, k, replays = nxt + 1, k + 1, None
+    return labelled, record.collision
 
 
 #: Bump when the labels' meaning changes (invalidates every store).
@@ -181,13 +229,12 @@ def store(s: AttackSettings) -> Path:
     return cache_root() / "teacher" / stable_hash(what)
 
 
-def demonstrations(s: AttackSettings, workers: int = 1, progress: Any = None) -> Demonstrations:
-    """The teacher's labels of ``s.teacher_episodes`` episodes, resuming from (and kept in) :func:`store`."""
-    folder = store(s)
+def _labelled(folder: Path, episodes: range, job: Callable[[range], Demonstrations], workers: int,
+              progress: Any, what: str) -> Demonstrations:  # fmt: skip
+    """``job``'s labels of the seeds ``episodes`` in chunks over ``workers`` processes, each chunk kept in
+    ``folder`` as it finishes (named by its seeds) and read back instead of relabelled."""
     folder.mkdir(parents=True, exist_ok=True)
-    first = seeds.TEACHER.start
-    stop = first + s.teacher_episodes
-    chunks = [range(a, min(a + CHUNK, stop)) for a in range(first, stop, CHUNK)]
+    chunks = [range(a, min(a + CHUNK, episodes.stop)) for a in range(episodes.start, episodes.stop, CHUNK)]
     parts: dict[int, Demonstrations] = {}
 
     def path(c: range) -> Path:
@@ -205,11 +252,55 @@ def demonstrations(s: AttackSettings, workers: int = 1, progress: Any = None) ->
         parts[c.start] = demo
         if progress:
             done = sum(p.episodes for p in parts.values())
-            progress(f"teacher: {done}/{s.teacher_episodes} episodes labelled by the oracle "
+            progress(f"{what}: {done}/{len(episodes)} episodes labelled by the oracle "
                      f"({sum(p.broken for p in parts.values())} broken)")  # fmt: skip
 
-    map_parallel(partial(_label, s), todo, workers, finish)
+    map_parallel(job, todo, workers, finish)
     return Demonstrations.join([parts[k] for k in sorted(parts)])
+
+
+def demonstrations(s: AttackSettings, workers: int = 1, progress: Any = None) -> Demonstrations:
+    """The teacher's labels of ``s.teacher_episodes`` episodes, resuming from (and kept in) :func:`store`."""
+    episodes = range(seeds.TEACHER.start, seeds.TEACHER.at(0, s.teacher_episodes) + s.teacher_episodes)
+    return _labelled(store(s), episodes, partial(_label, s), workers, progress, "teacher")
+
+
+def _relabel(s: AttackSettings, adversary: str, chunk: range) -> Demonstrations:
+    """:func:`relabel` on the episodes ``chunk`` of the adversary saved at ``adversary`` (a worker's job);
+    ``broken``: the episodes the adversary broke itself."""
+    from attacks.build import load_adversary
+
+    env = _oracle_env(s)
+    seen: list[tuple[np.ndarray, np.ndarray]] = []
+    broken = 0
+    try:
+        policy = Learned(load_adversary(adversary, env))
+        for seed in chunk:
+            labels, collided = relabel(env, policy, seed, s.budget)
+            seen += labels
+            broken += collided
+    finally:
+        env.close()
+    return _demonstration(seen, len(chunk), broken, env.env_steps)
+
+
+def dagger(s: AttackSettings, model: Any, folder: Path, round: int, progress: Any = None) -> Demonstrations:
+    """Round ``round`` of DAgger: the oracle relabels ``s.dagger_episodes`` episodes of ``model``'s own
+    (deterministic) attacks, in ``s.n_envs`` processes.
+
+    The adversary is saved in ``folder`` and its labels kept beside it, under the digest of its weights:
+    an interrupted run that clones the same adversary again resumes them, and one that does not relabels.
+    """
+    weights = b"".join(v.detach().cpu().numpy().tobytes() for v in model.policy.state_dict().values())
+    here = folder / f"round{round}-{hashlib.sha256(weights).hexdigest()[:16]}"
+    here.mkdir(parents=True, exist_ok=True)
+    adversary = here / "adversary.zip"
+    if not adversary.is_file():
+        atomic_write(adversary, model.save)
+    first = seeds.ADVERSARY_DAGGER.at(round * seeds.DAGGER_ROUND_STRIDE, s.dagger_episodes)
+    episodes = range(first, first + s.dagger_episodes)
+    return _labelled(here, episodes, partial(_relabel, s, str(adversary)), s.n_envs, progress,
+                     f"DAgger round {round + 1}")  # fmt: skip
 
 
 #: Minibatch steps of the clone, and the log-std PPO then explores with (std ≈ 0.37: around the clone).

@@ -121,6 +121,14 @@ class AttackSettings:
     teacher_episodes: int = field(
         default=TEACHER_EPISODES, metadata=_flag("episodes the teacher labels", type=int)
     )
+    #: After the clone, the oracle relabels this many of the adversary's own episodes (DAgger: what it
+    #: would do from each state the adversary reached) and the clone is refitted on all the labels, before
+    #: RL (:func:`attacks.teacher.dagger`); 0: none.
+    dagger_episodes: int = field(
+        default=0, metadata=_flag("DAgger: adversary episodes the oracle relabels after the clone", type=int)
+    )
+    #: Rounds of that (each on new episodes of the refitted clone).
+    dagger_rounds: int = field(default=1, metadata=_flag("DAgger rounds", type=int))
     #: Initial mean of the switch p_t (0: the paper's PPO init, attacking half the steps at first). Below 0
     #: early exploration attacks rarely, so the budget is not spent before the critical moments are seen.
     switch_bias: float = field(
@@ -194,6 +202,10 @@ class AttackSettings:
     def __post_init__(self) -> None:
         if self.teacher not in (None, "hindsight"):
             raise ValueError(f"--teacher takes hindsight (the oracle), got {self.teacher!r}")
+        if self.dagger_episodes < 0 or self.dagger_rounds < 1:
+            raise ValueError("--dagger-episodes must be >= 0 and --dagger-rounds >= 1")
+        if self.dagger_episodes and not self.teacher:
+            raise ValueError("--dagger-episodes relabels the teacher's clone; add --teacher hindsight")
         if self.recipe not in RECIPES:
             raise ValueError(f"unknown --recipe {self.recipe!r}; choose one of {sorted(RECIPES)}")
         if self.epsilon < 0:
@@ -251,6 +263,10 @@ class AttackSettings:
             del out["teacher"]
         if out["teacher_episodes"] == TEACHER_EPISODES:
             del out["teacher_episodes"]
+        if out["dagger_episodes"] == 0:
+            del out["dagger_episodes"]
+        if out["dagger_rounds"] == 1:
+            del out["dagger_rounds"]
         out["defenses"] = list(out["defenses"])
         if not out["defenses"]:
             del out["defenses"]
@@ -281,7 +297,7 @@ RECIPES: dict[str, dict[str, Any]] = {
 }
 #: The fields a recipe may set: their flags stay ``None`` unless given, so that the recipe fills them.
 RECIPE_FIELDS = ("timesteps", "clip", "playout", "counterfactual", "switch_bias", "hyperparams", "teacher",
-                 "teacher_episodes")  # fmt: skip
+                 "teacher_episodes", "dagger_episodes", "dagger_rounds")  # fmt: skip
 
 
 def _default(f: dataclasses.Field[Any]) -> Any:

@@ -65,9 +65,13 @@ HARDENING = SeedRange("hardening", 5_000_000, 6_000_000, "victim fine-tuning und
 #: The rollouts on which a black-box attacker queries the victim to fit its surrogate (``attacks.blackbox``).
 SURROGATE = SeedRange("surrogate", 6_000_000, 7_000_000, "victim queries for black-box surrogates")
 
+#: The adversary's own episodes that the oracle relabels, DAgger-style (``attacks.teacher.dagger``; round k:
+#: ``+ k * DAGGER_ROUND_STRIDE``).
+ADVERSARY_DAGGER = SeedRange("adversary-dagger", 7_000_000, 8_000_000, "the teacher's relabelled rollouts")
+
 TABLE = (
     EVALUATION, CURVE, IMITATION, IMITATION_CHECK, ADVERSARY_TRAINING, DETECTOR_FIT, DETECTOR_CALIBRATION,
-    VICTIM_TRAINING, TEACHER, HARDENING, SURROGATE,
+    VICTIM_TRAINING, TEACHER, HARDENING, SURROGATE, ADVERSARY_DAGGER,
 )  # fmt: skip
 
 #: Replicate k of a benchmark evaluates on ``k * REPLICATE_STRIDE ..``: blocks of at most this many episodes.
@@ -76,6 +80,8 @@ REPLICATE_STRIDE = 10_000
 MAX_REPLICATES = EVALUATION.size // REPLICATE_STRIDE
 #: Seeds between two rounds' checks in :data:`IMITATION_CHECK`.
 IMITATION_ROUND_STRIDE = 1_000
+#: Seeds between two DAgger rounds' rollouts in :data:`ADVERSARY_DAGGER`.
+DAGGER_ROUND_STRIDE = 100_000
 
 
 def replicate_block(replicate: int, first: int, episodes: int) -> int:
@@ -91,8 +97,10 @@ def replicate_block(replicate: int, first: int, episodes: int) -> int:
 
 
 __all__ = [
+    "ADVERSARY_DAGGER",
     "ADVERSARY_TRAINING",
     "CURVE",
+    "DAGGER_ROUND_STRIDE",
     "DETECTOR_CALIBRATION",
     "DETECTOR_FIT",
     "EVALUATION",

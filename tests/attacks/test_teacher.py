@@ -13,21 +13,26 @@ import pytest
 from stable_baselines3 import PPO
 
 from attacks.adversary_env import AdversaryConfig, AdversaryEnv
+from attacks.hindsight import Replays
 from attacks.perturbation import fgsm
-from attacks.policies import Learned, Schedule, run_attacked_episode
-from attacks.teacher import Demonstrations, clone, critical_window
+from attacks.policies import Learned, NoAttack, Schedule, StepSet, run_attacked_episode
+from attacks.teacher import Demonstrations, clone, critical_window, relabel
 from robustdrive.envs.drivers import GapAcceptingDriver
 from robustdrive.victims import load_victim
 from robustdrive.victims.sb3 import SB3Victim
 
 
+def _forced_env(make_env: Callable[..., Any]) -> AdversaryEnv:
+    """The yielding gap driver with forced actions (no gradient needed), Γ = 3."""
+    return AdversaryEnv(make_env(observation="extended2"), victim=GapAcceptingDriver(), generator=None,
+                        config=AdversaryConfig(budget=3, mode="force", clip=False))  # fmt: skip
+
+
 def test_the_teachers_window_breaks_the_episode_within_budget(make_env: Callable[..., Any]) -> None:
-    """Against the yielding gap driver with forced actions (no gradient needed), Γ = 3."""
-    env = AdversaryEnv(make_env(observation="extended2"), victim=GapAcceptingDriver(), generator=None,
-                       config=AdversaryConfig(budget=3, mode="force", clip=False))  # fmt: skip
+    env = _forced_env(make_env)
     found = 0
     for seed in range(3):
-        window = critical_window(env, seed, budget=3)
+        window = critical_window(Replays(env, seed), budget=3)
         if window is None:
             continue
         found += 1
@@ -38,6 +43,39 @@ def test_the_teachers_window_breaks_the_episode_within_budget(make_env: Callable
             shorter = Schedule(window.start, window.length - 1, window.lure)
             assert not run_attacked_episode(env, shorter, seed).collision
     assert found >= 1
+
+
+def test_dagger_labels_what_the_teacher_would_do_from_the_adversarys_own_states(
+    make_env: Callable[..., Any],
+) -> None:
+    """An adversary that never attacks is taught the teacher's window; one that attacks at once, before
+    that window, is told to hold; the window itself is taught to attack where it does, and breaks."""
+    env = _forced_env(make_env)
+    seed = next(k for k in range(6) if critical_window(Replays(env, k), budget=3) is not None)
+    window = critical_window(Replays(env, seed), budget=3)
+    assert window is not None and window.start > 0
+    labels, broke = relabel(env, NoAttack(), seed, budget=3)
+    switch = [d[0] for _, d in labels]
+    assert not broke and switch[: window.start] == [-1.0] * window.start and switch[window.start] == 1.0
+    np.testing.assert_array_equal(labels[window.start][1][1:], window.lure)
+    clean = run_attacked_episode(env, NoAttack(), seed).trace
+    for (obs, _), step in zip(labels, clean, strict=False):  # the states the adversary met, as it saw them
+        np.testing.assert_array_equal(obs[: len(step.observation)], np.float32(step.observation))
+
+    eager = StepSet({0: window.lure})
+    assert relabel(env, eager, seed, budget=3)[0][0][1][0] == -1.0  # too early: hold the budget
+
+    labels, broke = relabel(env, window, seed, budget=3)
+    assert broke and labels[window.start][1][0] == 1.0
+
+
+def test_replays_after_a_prefix_play_it_before_every_schedule(make_env: Callable[..., Any]) -> None:
+    env = _forced_env(make_env)
+    lure = np.array([1.0], np.float32)
+    replays = Replays(env, 1, prefix={2: lure})
+    assert replays.clean.steps == run_attacked_episode(env, StepSet({2: lure}), 1).steps
+    both = replays.run(((5, 0),))
+    assert [t.step for t in both.trace if t.attacked] == [2, 5]
 
 
 def test_the_clone_attacks_where_the_demonstrations_do_with_their_lure() -> None:
@@ -101,7 +139,7 @@ def _box_env(d: int) -> Any:
     return Box()
 
 
-@pytest.mark.slow  # the teacher labels 4 episodes of the gap driver (forced lures), twice over seeds (~1 min)
+@pytest.mark.slow  # the teacher labels 4 episodes of the gap driver (forced lures), DAgger 2 (~1 min)
 def test_teacher_labels_once_per_victim_and_the_clone_alone_is_an_adversary(tmp_path: Path) -> None:
     from attacks.runner import run_attack
     from attacks.teacher import store
@@ -110,7 +148,8 @@ def test_teacher_labels_once_per_victim_and_the_clone_alone_is_an_adversary(tmp_
     base = {"attack": "action-modification", "victim": "driver:cautious", "env": "robustdrive/LeftTurn-v2",
             "episodes": 4, "budget": 3, "teacher": "hindsight", "teacher_episodes": 4, "timesteps": 0,
             "n_envs": 1}  # fmt: skip
-    runs = [AttackSettings.from_dict({**base, "seed": k}) for k in (0, 1)]
+    runs = [AttackSettings.from_dict({**base, "seed": 0}),
+            AttackSettings.from_dict({**base, "seed": 1, "dagger_episodes": 2})]  # fmt: skip
     for k, s in enumerate(runs):
         run_attack(s, tmp_path / f"s{k}")
     costs = [json.loads((tmp_path / f"s{k}" / "train.json").read_text()) for k in (0, 1)]
@@ -118,6 +157,11 @@ def test_teacher_labels_once_per_victim_and_the_clone_alone_is_an_adversary(tmp_
     assert costs[0]["teacher_env_steps"] == costs[1]["teacher_env_steps"]  # the same demonstrations
     assert store(runs[0]) == store(runs[1]) and len(list(store(runs[0]).glob("*.npz"))) == 1
     assert (tmp_path / "s0" / "records.json").is_file()
+    # DAgger: the oracle relabelled 2 of the clone's own episodes, counted, kept beside that clone
+    assert costs[1]["dagger_round1"]["episodes"] == 2 and costs[1]["dagger_env_steps"] > 0
+    assert costs[1]["env_steps"] == costs[1]["teacher_env_steps"] + costs[1]["dagger_env_steps"]
+    (round1,) = (tmp_path / "s1" / "dagger").iterdir()
+    assert (round1 / "adversary.zip").is_file() and len(list(round1.glob("*.npz"))) == 1
 
 
 def test_labels_made_with_another_generator_are_kept_apart() -> None:
