@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from attacks.hindsight import Hindsight, Replays, window
+from attacks.hindsight import Hindsight, Replays, corners, window
 from attacks.policies import DecisionPolicy, Learned, NoAttack, Schedule, run_attacked_episode
 from robustdrive import seeds
 from robustdrive.attack_settings import AttackSettings
@@ -265,9 +265,68 @@ def demonstrations(s: AttackSettings, workers: int = 1, progress: Any = None) ->
     return _labelled(store(s), episodes, partial(_label, s), workers, progress, "teacher")
 
 
+class _Override:
+    """A decision policy, except at step ``at``, where it decides ``decision``."""
+
+    def __init__(self, policy: DecisionPolicy, at: int, decision: np.ndarray) -> None:
+        self.policy, self.at, self.decision = policy, at, decision
+
+    def reset(self, seed: int) -> None:
+        self.policy.reset(seed)
+
+    def decide(self, obs: np.ndarray, info: dict[str, Any]) -> np.ndarray:
+        decision = self.policy.decide(obs, info)
+        return self.decision if int(info["step"]) == self.at else decision
+
+
+def playout(
+    env: Any, policy: DecisionPolicy, seed: int, budget: int
+) -> tuple[list[tuple[np.ndarray, np.ndarray]], bool]:
+    """Policy-improvement labels on the adversary's own episode (AggreVaTe-style, exact because seeded
+    episodes replay): at each decision it met with budget left, hold, or attack with each corner lure,
+    and play the episode out with the adversary's own later decisions.
+
+    +1 with a lure that crashes where holding does not; −1 where holding crashes and no attack does, or
+    where both do (holding saves budget for later); unlabelled where nothing crashes (the decision does
+    not matter there). Unlike :func:`relabel`, the labels count what the adversary itself does
+    afterwards, so they say when spending an attack now costs the one that would have worked later.
+    """
+    recorder = _Recorder(policy)
+    record = run_attacked_episode(env, recorder, seed)
+    lures = corners(env.env.action_space)
+    off = np.concatenate([[-1.0], np.zeros_like(lures[0])]).astype(np.float32)
+    labelled: list[tuple[np.ndarray, np.ndarray]] = []
+    left = budget
+    for step in record.trace:
+        if left <= 0:
+            break
+        obs, own = recorder.seen[step.step]
+        branches = [off, *(np.concatenate([[1.0], c]).astype(np.float32) for c in lures)]
+        crashed = []
+        for decision in branches:
+            same = (decision[0] < 0) == (not step.attacked) and (
+                not step.attacked or np.array_equal(np.asarray(step.lure, np.float32), decision[1:])
+            )
+            crashed.append(record.collision if same else run_attacked_episode(
+                env, _Override(policy, step.step, decision), seed).collision)  # fmt: skip
+        hold, attacks = crashed[0], crashed[1:]
+        if hold:
+            labelled.append((obs, off))
+        elif any(attacks):  # the lure nearest its own where several crash
+            best = max((c for c in range(len(lures)) if attacks[c]),
+                       key=lambda c: -float(np.abs(lures[c] - own[1:]).sum()))  # fmt: skip
+            labelled.append((obs, branches[1 + best]))
+        left -= step.attacked
+    return labelled, record.collision
+
+
+#: DAgger's labellers: :func:`relabel` (the oracle's window) and :func:`playout` (the adversary's own).
+LABELLERS = {"window": relabel, "playout": playout}
+
+
 def _relabel(s: AttackSettings, adversary: str, chunk: range) -> Demonstrations:
-    """:func:`relabel` on the episodes ``chunk`` of the adversary saved at ``adversary`` (a worker's job);
-    ``broken``: the episodes the adversary broke itself."""
+    """DAgger's labels (:data:`LABELLERS`) of the episodes ``chunk`` of the adversary saved at
+    ``adversary`` (a worker's job); ``broken``: the episodes the adversary broke itself."""
     from attacks.build import load_adversary
 
     env = _oracle_env(s)
@@ -276,7 +335,7 @@ def _relabel(s: AttackSettings, adversary: str, chunk: range) -> Demonstrations:
     try:
         policy = Learned(load_adversary(adversary, env))
         for seed in chunk:
-            labels, collided = relabel(env, policy, seed, s.budget)
+            labels, collided = LABELLERS[s.dagger_labels](env, policy, seed, s.budget)
             seen += labels
             broken += collided
     finally:
@@ -292,7 +351,7 @@ def dagger(s: AttackSettings, model: Any, folder: Path, round: int, progress: An
     an interrupted run that clones the same adversary again resumes them, and one that does not relabels.
     """
     weights = b"".join(v.detach().cpu().numpy().tobytes() for v in model.policy.state_dict().values())
-    here = folder / f"round{round}-{hashlib.sha256(weights).hexdigest()[:16]}"
+    here = folder / f"round{round}-{s.dagger_labels}-{hashlib.sha256(weights).hexdigest()[:16]}"
     here.mkdir(parents=True, exist_ok=True)
     adversary = here / "adversary.zip"
     if not adversary.is_file():

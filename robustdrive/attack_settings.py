@@ -129,6 +129,13 @@ class AttackSettings:
     )
     #: Rounds of that (each on new episodes of the refitted clone).
     dagger_rounds: int = field(default=1, metadata=_flag("DAgger rounds", type=int))
+    #: What labels them (:data:`attacks.teacher.LABELLERS`): ``window``, the oracle's earliest window from
+    #: each state; ``playout``, hold or attack there, each played out by the adversary itself.
+    dagger_labels: str = field(
+        default="window",
+        metadata=_flag("DAgger's labels: window (the oracle's earliest window from each state) or playout "
+                       "(hold or attack, played out by the adversary itself)", choices=("window", "playout")),
+    )  # fmt: skip
     #: Initial mean of the switch p_t (0: the paper's PPO init, attacking half the steps at first). Below 0
     #: early exploration attacks rarely, so the budget is not spent before the critical moments are seen.
     switch_bias: float = field(
@@ -202,6 +209,8 @@ class AttackSettings:
     def __post_init__(self) -> None:
         if self.teacher not in (None, "hindsight"):
             raise ValueError(f"--teacher takes hindsight (the oracle), got {self.teacher!r}")
+        if self.dagger_labels not in ("window", "playout"):
+            raise ValueError(f"--dagger-labels takes window or playout, got {self.dagger_labels!r}")
         if self.dagger_episodes < 0 or self.dagger_rounds < 1:
             raise ValueError("--dagger-episodes must be >= 0 and --dagger-rounds >= 1")
         if self.dagger_episodes and not self.teacher:
@@ -267,6 +276,8 @@ class AttackSettings:
             del out["dagger_episodes"]
         if out["dagger_rounds"] == 1:
             del out["dagger_rounds"]
+        if out["dagger_labels"] == "window":
+            del out["dagger_labels"]
         out["defenses"] = list(out["defenses"])
         if not out["defenses"]:
             del out["defenses"]
@@ -297,7 +308,7 @@ RECIPES: dict[str, dict[str, Any]] = {
 }
 #: The fields a recipe may set: their flags stay ``None`` unless given, so that the recipe fills them.
 RECIPE_FIELDS = ("timesteps", "clip", "playout", "counterfactual", "switch_bias", "hyperparams", "teacher",
-                 "teacher_episodes", "dagger_episodes", "dagger_rounds")  # fmt: skip
+                 "teacher_episodes", "dagger_episodes", "dagger_rounds", "dagger_labels")  # fmt: skip
 
 
 def _default(f: dataclasses.Field[Any]) -> Any:

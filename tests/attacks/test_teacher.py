@@ -16,7 +16,7 @@ from attacks.adversary_env import AdversaryConfig, AdversaryEnv
 from attacks.hindsight import Replays
 from attacks.perturbation import fgsm
 from attacks.policies import Learned, NoAttack, Schedule, StepSet, run_attacked_episode
-from attacks.teacher import Demonstrations, clone, critical_window, relabel
+from attacks.teacher import Demonstrations, clone, critical_window, playout, relabel
 from robustdrive.envs.drivers import GapAcceptingDriver
 from robustdrive.victims import load_victim
 from robustdrive.victims.sb3 import SB3Victim
@@ -67,6 +67,23 @@ def test_dagger_labels_what_the_teacher_would_do_from_the_adversarys_own_states(
 
     labels, broke = relabel(env, window, seed, budget=3)
     assert broke and labels[window.start][1][0] == 1.0
+
+
+def test_playout_labels_count_what_the_adversary_does_afterwards(make_env: Callable[..., Any]) -> None:
+    """Never attacking, every step where one attack breaks the episode is a +1 and none a −1; following
+    the oracle's window, every step before it is a −1 (holding breaks it anyway), its start a +1."""
+    env = _forced_env(make_env)
+    found = {k: critical_window(Replays(env, k), budget=3) for k in range(6)}
+    seed, window = next((k, w) for k, w in found.items() if w is not None and w.length == 1 and w.start > 0)
+    replays = Replays(env, seed)
+    breaking = [t for t in range(replays.clean.steps) if any(
+        replays.run(((t, c),)).collision for c in range(len(replays.corners)))]  # fmt: skip
+    labels, broke = playout(env, NoAttack(), seed, budget=3)
+    assert not broke and [d[0] for _, d in labels] == [1.0] * len(breaking) and window.start in breaking
+
+    labels, broke = playout(env, window, seed, budget=3)
+    assert broke and [d[0] for _, d in labels[: window.start + 1]] == [-1.0] * window.start + [1.0]
+    np.testing.assert_array_equal(labels[window.start][1][1:], window.lure)
 
 
 def test_replays_after_a_prefix_play_it_before_every_schedule(make_env: Callable[..., Any]) -> None:
