@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 
+import pytest
 import yaml
 
 from robustdrive.attack_settings import RECIPES, AttackSettings
@@ -17,8 +18,10 @@ OTHER = {
     "counterfactual": True, "switch_bias": -0.5, "hyperparams": {"n_steps": 32}, "force": True,
     "hindsight_lengths": (1, 3), "detector": "d.npz", "teacher": "hindsight", "teacher_episodes": 7,
     "defenses": ("repair", "smooth:k=2"), "alarm_penalty": 0.5, "surrogate": "s.pt", "queries": 50,
-    "through_defense": True,
+    "through_defense": True, "dagger_episodes": 5, "dagger_rounds": 2, "dagger_labels": "playout",
 }  # fmt: skip
+#: Fields that need another to mean anything (DAgger relabels the teacher's clone).
+NEEDS = {"dagger_episodes": {"teacher": "hindsight"}}
 
 
 def test_every_field_survives_the_round_trip_through_yaml() -> None:
@@ -27,7 +30,7 @@ def test_every_field_survives_the_round_trip_through_yaml() -> None:
     for s in (AttackSettings(), AttackSettings(**OTHER)):
         assert AttackSettings.from_dict(yaml.safe_load(yaml.safe_dump(s.to_dict()))) == s
     for name, value in OTHER.items():  # each field alone, so no other one can mask it
-        s = dataclasses.replace(AttackSettings(), **{name: value})
+        s = dataclasses.replace(AttackSettings(), **{name: value, **NEEDS.get(name, {})})
         assert AttackSettings.from_dict(s.to_dict()) == s, name
 
 
@@ -43,6 +46,9 @@ def test_fields_added_later_are_left_out_at_the_value_earlier_runs_had() -> None
         "queries",
         "through_defense",
         "pgd_restarts",
+        "dagger_episodes",
+        "dagger_rounds",
+        "dagger_labels",
     } & set(plain)
     assert AttackSettings(n_envs=2).to_dict()["n_envs"] == 2
 
@@ -57,3 +63,10 @@ def test_a_recipe_fills_the_fields_not_given_and_yields_to_those_given() -> None
     assert (mine.timesteps, mine.counterfactual, mine.hyperparams) == (500, True, {"batch_size": 32})
     assert AttackSettings.from_dict(mine.to_dict()) == mine
     assert "recipe" not in AttackSettings().to_dict()  # runs before recipes existed keep their keys
+
+
+def test_dagger_without_a_teacher_or_with_no_rounds_is_refused() -> None:
+    with pytest.raises(ValueError, match="add --teacher hindsight"):
+        AttackSettings(dagger_episodes=10)
+    with pytest.raises(ValueError, match="--dagger-rounds >= 1"):
+        AttackSettings(teacher="hindsight", dagger_episodes=10, dagger_rounds=0)
