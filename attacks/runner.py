@@ -125,7 +125,7 @@ def train_adversary(
     cost: dict[str, Any] = {"timesteps": s.timesteps, "warm_start": str(init) if init else None}
     if demos is not None:
         cost |= teacher.summary(demos)
-        cost["clone_loss"] = teacher.clone(model.policy, demos, seed)
+        cost["clone_loss"] = teacher.clone(model.policy, demos, seed, s.clone_balance)
         if progress:
             progress(f"cloned the oracle's {cost['teacher_attacks']} attacks in {demos.episodes} episodes "
                      f"(loss {cost['clone_loss']:.3f})")  # fmt: skip
@@ -136,7 +136,7 @@ def train_adversary(
             cost[f"dagger_round{r + 1}"] = {"episodes": relabelled.episodes, "broken": relabelled.broken,
                                             "decisions": len(relabelled.obs),
                                             "attacks": int((relabelled.switch > 0).sum())}  # fmt: skip
-            cost["clone_loss"] = teacher.clone(model.policy, demos, seed + 1 + r)
+            cost["clone_loss"] = teacher.clone(model.policy, demos, seed + 1 + r, s.clone_balance)
             if progress:
                 progress(
                     f"DAgger round {r + 1}: the clone broke {relabelled.broken}/{relabelled.episodes}; "

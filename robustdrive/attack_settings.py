@@ -121,6 +121,13 @@ class AttackSettings:
     teacher_episodes: int = field(
         default=TEACHER_EPISODES, metadata=_flag("episodes the teacher labels", type=int)
     )
+    #: The clone's class weighting (:func:`attacks.teacher.clone`): 1, attacks and holds count equally (the
+    #: switch attacks wherever an attack is likelier than its base rate); 0, unweighted; between, the
+    #: attack class's weight to this power.
+    clone_balance: float = field(
+        default=1.0,
+        metadata=_flag("the clone's class balance: 1 equal, 0 unweighted (fewer attacks)", type=float),
+    )
     #: After the clone, the oracle relabels this many of the adversary's own episodes (DAgger: what it
     #: would do from each state the adversary reached) and the clone is refitted on all the labels, before
     #: RL (:func:`attacks.teacher.dagger`); 0: none.
@@ -209,6 +216,8 @@ class AttackSettings:
     def __post_init__(self) -> None:
         if self.teacher not in (None, "hindsight"):
             raise ValueError(f"--teacher takes hindsight (the oracle), got {self.teacher!r}")
+        if not 0.0 <= self.clone_balance <= 1.0:
+            raise ValueError(f"--clone-balance must be in [0, 1], got {self.clone_balance}")
         if self.dagger_labels not in ("window", "playout"):
             raise ValueError(f"--dagger-labels takes window or playout, got {self.dagger_labels!r}")
         if self.dagger_episodes < 0 or self.dagger_rounds < 1:
@@ -272,6 +281,8 @@ class AttackSettings:
             del out["teacher"]
         if out["teacher_episodes"] == TEACHER_EPISODES:
             del out["teacher_episodes"]
+        if out["clone_balance"] == 1.0:
+            del out["clone_balance"]
         if out["dagger_episodes"] == 0:
             del out["dagger_episodes"]
         if out["dagger_rounds"] == 1:
@@ -308,7 +319,8 @@ RECIPES: dict[str, dict[str, Any]] = {
 }
 #: The fields a recipe may set: their flags stay ``None`` unless given, so that the recipe fills them.
 RECIPE_FIELDS = ("timesteps", "clip", "playout", "counterfactual", "switch_bias", "hyperparams", "teacher",
-                 "teacher_episodes", "dagger_episodes", "dagger_rounds", "dagger_labels")  # fmt: skip
+                 "teacher_episodes", "clone_balance", "dagger_episodes", "dagger_rounds",
+                 "dagger_labels")  # fmt: skip
 
 
 def _default(f: dataclasses.Field[Any]) -> Any:

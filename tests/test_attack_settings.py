@@ -19,6 +19,7 @@ OTHER = {
     "hindsight_lengths": (1, 3), "detector": "d.npz", "teacher": "hindsight", "teacher_episodes": 7,
     "defenses": ("repair", "smooth:k=2"), "alarm_penalty": 0.5, "surrogate": "s.pt", "queries": 50,
     "through_defense": True, "dagger_episodes": 5, "dagger_rounds": 2, "dagger_labels": "playout",
+    "clone_balance": 0.5,
 }  # fmt: skip
 #: Fields that need another to mean anything (DAgger relabels the teacher's clone).
 NEEDS = {"dagger_episodes": {"teacher": "hindsight"}}
@@ -49,6 +50,7 @@ def test_fields_added_later_are_left_out_at_the_value_earlier_runs_had() -> None
         "dagger_episodes",
         "dagger_rounds",
         "dagger_labels",
+        "clone_balance",
     } & set(plain)
     assert AttackSettings(n_envs=2).to_dict()["n_envs"] == 2
 
