@@ -17,6 +17,11 @@ labels depend on (:func:`store`: the victim's bytes, env, scenario, generator, Î
 episodes): an interrupted run resumes, and the adversaries of other training seeds against the same
 victim clone the same demonstrations (their seeds then differ in the clone's minibatches and in RL).
 The trained adversary's ``train.json`` counts the env steps the labels took.
+
+The teacher's labels lie on the oracle's trajectories, never on the states the clone reaches itself.
+:func:`dagger` relabels the clone's own episodes (:func:`relabel`: the oracle's window from each state
+the clone reached, after its own earlier attacks; or :func:`playout`: each decision's alternatives
+played out by the clone itself), and the clone is refitted on all the labels before RL.
 """
 
 from __future__ import annotations
