@@ -300,13 +300,13 @@ def playout(
     record = run_attacked_episode(env, recorder, seed)
     lures = corners(env.env.action_space)
     off = np.concatenate([[-1.0], np.zeros_like(lures[0])]).astype(np.float32)
+    branches = [off, *(np.concatenate([[1.0], c]).astype(np.float32) for c in lures)]
     labelled: list[tuple[np.ndarray, np.ndarray]] = []
     left = budget
     for step in record.trace:
         if left <= 0:
             break
         obs, own = recorder.seen[step.step]
-        branches = [off, *(np.concatenate([[1.0], c]).astype(np.float32) for c in lures)]
         crashed = []
         for decision in branches:
             same = (decision[0] < 0) == (not step.attacked) and (

@@ -33,6 +33,8 @@ def key_value(pair: str) -> tuple[str, Any]:
 
 #: Teacher episodes labelled by default (``--teacher-episodes``).
 TEACHER_EPISODES = 200
+#: DAgger's labellers (``--dagger-labels``; :data:`attacks.teacher.LABELLERS`).
+DAGGER_LABELS = ("window", "playout")
 
 
 @dataclass(frozen=True)
@@ -141,7 +143,7 @@ class AttackSettings:
     dagger_labels: str = field(
         default="window",
         metadata=_flag("DAgger's labels: window (the oracle's earliest window from each state) or playout "
-                       "(hold or attack, played out by the adversary itself)", choices=("window", "playout")),
+                       "(hold or attack, played out by the adversary itself)", choices=DAGGER_LABELS),
     )  # fmt: skip
     #: Initial mean of the switch p_t (0: the paper's PPO init, attacking half the steps at first). Below 0
     #: early exploration attacks rarely, so the budget is not spent before the critical moments are seen.
@@ -218,8 +220,8 @@ class AttackSettings:
             raise ValueError(f"--teacher takes hindsight (the oracle), got {self.teacher!r}")
         if not 0.0 <= self.clone_balance <= 1.0:
             raise ValueError(f"--clone-balance must be in [0, 1], got {self.clone_balance}")
-        if self.dagger_labels not in ("window", "playout"):
-            raise ValueError(f"--dagger-labels takes window or playout, got {self.dagger_labels!r}")
+        if self.dagger_labels not in DAGGER_LABELS:
+            raise ValueError(f"--dagger-labels takes one of {DAGGER_LABELS}, got {self.dagger_labels!r}")
         if self.dagger_episodes < 0 or self.dagger_rounds < 1:
             raise ValueError("--dagger-episodes must be >= 0 and --dagger-rounds >= 1")
         if self.dagger_episodes and not self.teacher:

@@ -192,3 +192,10 @@ def test_labels_made_with_another_generator_are_kept_apart() -> None:
     assert store(plain) == store(AttackSettings.from_dict({**base, "seed": 3}))  # the adversary's seed: same
     # more teacher episodes extend the same store (its chunks are named by their seeds)
     assert store(plain) == store(AttackSettings.from_dict({**base, "teacher_episodes": 400}))
+
+
+def test_every_dagger_labeller_the_settings_offer_exists() -> None:
+    from attacks.teacher import LABELLERS
+    from robustdrive.attack_settings import DAGGER_LABELS
+
+    assert tuple(LABELLERS) == DAGGER_LABELS
