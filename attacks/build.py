@@ -7,6 +7,7 @@ share to set up one attack in a process, kept apart from the runner so that both
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import os
 from typing import Any
 
@@ -113,3 +114,10 @@ def load_adversary(path: str | None, env: AdversaryEnv) -> Any:
                 f"has {ours.shape}: it was trained against another victim, env or --plain-obs setting"
             )
     return adversary
+
+
+def weights_digest(model: Any) -> str:
+    """16 hex digits of an SB3 model's policy weights: names what was labelled or measured on this very
+    policy, so an interrupted run that retrains the same one resumes it, and one that does not starts over."""
+    weights = b"".join(v.detach().cpu().numpy().tobytes() for v in model.policy.state_dict().values())
+    return hashlib.sha256(weights).hexdigest()[:16]

@@ -97,7 +97,8 @@ def train_adversary(
     With ``n_envs`` env processes, each collects ``2048 / n_envs`` steps a rollout (unless
     ``hyperparams`` say otherwise), so an update sees as many samples as SB3's default one-env PPO.
     With ``s.teacher`` the oracle's demonstrations (:mod:`attacks.teacher`, labelled in ``n_envs``
-    processes) are cloned into the policy first.
+    processes) are cloned into the policy first; with ``s.calibrate_episodes`` the switch's threshold is
+    set last (:mod:`attacks.calibration`).
     """
     import torch
     from stable_baselines3 import PPO
@@ -154,6 +155,11 @@ def train_adversary(
         )
     finally:
         env.close()
+    if s.calibrate_episodes:
+        from attacks.calibration import calibrate_switch
+
+        cost["calibration"] = calibrate_switch(s, model, out / "calibration", progress)
+        cost["env_steps"] += cost["calibration"]["env_steps"]
     cost["seconds"] = time.perf_counter() - t0
     path = out / "adversary.zip"
     atomic_write(path, model.save)
@@ -400,6 +406,8 @@ def run_attack(
     """
     attack = make_attack(s.attack)
     make_generator(s)  # an unknown generator fails here, before anything is written
+    if s.calibrate_episodes and (not attack.learns or attack.eval_config(s).always_attack):
+        raise ValueError(f"--calibrate-episodes sets a learned switch's threshold; {s.attack} has none")
     if record and not attack.causal:
         raise ValueError(f"--record draws causal attacks; {s.attack}'s episodes are in records.json")
     open_run(out, s.to_dict())

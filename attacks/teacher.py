@@ -27,7 +27,6 @@ played out by the clone itself), and the clone is refitted on all the labels bef
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import itertools
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -355,8 +354,9 @@ def dagger(s: AttackSettings, model: Any, folder: Path, round: int, progress: An
     The adversary is saved in ``folder`` and its labels kept beside it, under the digest of its weights:
     an interrupted run that clones the same adversary again resumes them, and one that does not relabels.
     """
-    weights = b"".join(v.detach().cpu().numpy().tobytes() for v in model.policy.state_dict().values())
-    here = folder / f"round{round}-{s.dagger_labels}-{hashlib.sha256(weights).hexdigest()[:16]}"
+    from attacks.build import weights_digest
+
+    here = folder / f"round{round}-{s.dagger_labels}-{weights_digest(model)}"
     here.mkdir(parents=True, exist_ok=True)
     adversary = here / "adversary.zip"
     if not adversary.is_file():

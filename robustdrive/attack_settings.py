@@ -76,8 +76,10 @@ class AttackSettings:
     #: any of them given explicitly overrides it. The dataclass's own defaults are the paper's recipe.
     recipe: str = field(
         default="paper",
-        metadata=_flag("adversary training recipe: strong (the CLI's default) or paper (as published); "
-                       "the training flags given override it", default="strong", choices=("strong", "paper")),
+        metadata=_flag("adversary training recipe: strong (the CLI's default), teacher (strong + the oracle "
+                       "as teacher, DAgger and the switch's calibration; with --pg pgd --pgd-restarts 8) "
+                       "or paper (as published); the training flags given override it", default="strong",
+                       choices=("strong", "teacher", "paper")),
     )  # fmt: skip
     #: Adversary training steps (the paper: 12,000, SB3 PPO defaults).
     timesteps: int = field(
@@ -145,6 +147,13 @@ class AttackSettings:
         metadata=_flag("DAgger's labels: window (the oracle's earliest window from each state) or playout "
                        "(hold or attack, played out by the adversary itself)", choices=DAGGER_LABELS),
     )  # fmt: skip
+    #: After training, the switch's threshold is chosen on this many episodes of their own seed range (the
+    #: offset of :data:`attacks.calibration.OFFSETS` with the best AE), and kept in the saved adversary;
+    #: 0: as training left it.
+    calibrate_episodes: int = field(
+        default=0,
+        metadata=_flag("after training, set the switch's threshold for the best AE on N episodes", type=int),
+    )
     #: Initial mean of the switch p_t (0: the paper's PPO init, attacking half the steps at first). Below 0
     #: early exploration attacks rarely, so the budget is not spent before the critical moments are seen.
     switch_bias: float = field(
@@ -224,6 +233,8 @@ class AttackSettings:
             raise ValueError(f"--dagger-labels takes one of {DAGGER_LABELS}, got {self.dagger_labels!r}")
         if self.dagger_episodes < 0 or self.dagger_rounds < 1:
             raise ValueError("--dagger-episodes must be >= 0 and --dagger-rounds >= 1")
+        if self.calibrate_episodes < 0:
+            raise ValueError(f"--calibrate-episodes must be >= 0, got {self.calibrate_episodes}")
         if self.dagger_episodes and not self.teacher:
             raise ValueError("--dagger-episodes relabels the teacher's clone; add --teacher hindsight")
         if self.recipe not in RECIPES:
@@ -291,6 +302,8 @@ class AttackSettings:
             del out["dagger_rounds"]
         if out["dagger_labels"] == "window":
             del out["dagger_labels"]
+        if out["calibrate_episodes"] == 0:
+            del out["calibrate_episodes"]
         out["defenses"] = list(out["defenses"])
         if not out["defenses"]:
             del out["defenses"]
@@ -310,19 +323,24 @@ class AttackSettings:
 #: ``paper``: the paper's Algorithm 1 as published (12,000 PPO steps with SB3's defaults, trajectory
 #: clipping, reward 1[collision] until the budget is spent). ``strong``: what it takes against victims
 #: that drive well (docs/attacks.md, "The strong recipe", has the measurements behind each choice).
+#: ``teacher``: the strong recipe after the hindsight oracle's demonstrations and one round of DAgger, its
+#: switch calibrated (docs/attacks.md, "DAgger"); meant for PGD with 8 restarts, whose oracle teaches.
+_STRONG: dict[str, Any] = {
+    "timesteps": 24_000,
+    "counterfactual": True,
+    "switch_bias": -1.0,
+    "hyperparams": {"n_steps": 256},
+}
 RECIPES: dict[str, dict[str, Any]] = {
     "paper": {},
-    "strong": {
-        "timesteps": 24_000,
-        "counterfactual": True,
-        "switch_bias": -1.0,
-        "hyperparams": {"n_steps": 256},
-    },
-}
+    "strong": _STRONG,
+    "teacher": {**_STRONG, "teacher": "hindsight", "teacher_episodes": 400, "dagger_episodes": 100,
+                "calibrate_episodes": 100},
+}  # fmt: skip
 #: The fields a recipe may set: their flags stay ``None`` unless given, so that the recipe fills them.
 RECIPE_FIELDS = ("timesteps", "clip", "playout", "counterfactual", "switch_bias", "hyperparams", "teacher",
                  "teacher_episodes", "clone_balance", "dagger_episodes", "dagger_rounds",
-                 "dagger_labels")  # fmt: skip
+                 "dagger_labels", "calibrate_episodes")  # fmt: skip
 
 
 def _default(f: dataclasses.Field[Any]) -> Any:

@@ -69,9 +69,12 @@ SURROGATE = SeedRange("surrogate", 6_000_000, 7_000_000, "victim queries for bla
 #: ``+ k * DAGGER_ROUND_STRIDE``).
 ADVERSARY_DAGGER = SeedRange("adversary-dagger", 7_000_000, 8_000_000, "the teacher's relabelled rollouts")
 
+#: The episodes a trained adversary's switch threshold is chosen on (``attacks.calibration``).
+ADVERSARY_CALIBRATION = SeedRange("adversary-calibration", 8_000_000, 9_000_000, "the switch's threshold")
+
 TABLE = (
     EVALUATION, CURVE, IMITATION, IMITATION_CHECK, ADVERSARY_TRAINING, DETECTOR_FIT, DETECTOR_CALIBRATION,
-    VICTIM_TRAINING, TEACHER, HARDENING, SURROGATE, ADVERSARY_DAGGER,
+    VICTIM_TRAINING, TEACHER, HARDENING, SURROGATE, ADVERSARY_DAGGER, ADVERSARY_CALIBRATION,
 )  # fmt: skip
 
 #: Replicate k of a benchmark evaluates on ``k * REPLICATE_STRIDE ..``: blocks of at most this many episodes.

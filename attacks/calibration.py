@@ -1,0 +1,76 @@
+"""The learned switch's threshold, set on episodes of its own after training.
+
+The sparse adversary attacks where the mean of its switch p_t is ≥ 0. Where that zero falls is what its
+losses left: the teacher's clone weights the rare attack class up to balance it (so it attacks wherever an
+attack is likelier than its base rate), and RL moves it little. Against `zoo:ppo` the DAgger adversaries
+broke as many episodes with the switch's mean lowered by 0.2 as without, on 0.5 fewer attacks an episode
+(docs/attacks.md, "The switch's threshold"). :func:`calibrate_switch` tries the offsets :data:`OFFSETS`
+on episodes from :data:`robustdrive.seeds.ADVERSARY_CALIBRATION` (never trained or evaluated on) and keeps
+the one with the best AE, the paper's measure of collisions against attacks spent, in the policy's bias:
+the saved adversary is a PPO policy like any other, and at test time nothing of the calibration is left.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from attacks.build import weights_digest
+from robustdrive import seeds
+from robustdrive.attack_settings import AttackSettings
+from robustdrive.evaluation.metrics import attack_efficiency
+from robustdrive.io import atomic_write
+
+#: Offsets of the switch's mean tried, nearest 0 first (the tie-break: the policy as trained is kept when
+#: lowering its threshold buys nothing).
+OFFSETS = (0.0, -0.1, -0.2, -0.3, -0.4)
+
+
+def calibrate_switch(
+    s: AttackSettings, model: Any, folder: Path, progress: Callable[[str], None] | None = None
+) -> dict[str, Any]:
+    """Shift ``model``'s switch mean by the offset of :data:`OFFSETS` with the best AE on
+    ``s.calibrate_episodes`` episodes (budget Γ, ``s.n_envs`` processes); returns what each offset got.
+
+    Each offset's adversary and episode records are kept in ``folder/<digest of the trained
+    policy>/offset<b>/``, so an interrupted calibration resumes.
+    """
+    import torch
+
+    from attacks.runner import evaluate_attack
+
+    n = s.calibrate_episodes
+    first = seeds.ADVERSARY_CALIBRATION.at(0, n)
+    check = dataclasses.replace(s, eval_seed=first, episodes=n, budget_test=None)
+    here = folder / weights_digest(model)
+    bias = model.policy.action_net.bias
+    trained = float(bias[0].detach())
+    tried: dict[float, dict[str, float]] = {}
+    steps = 0
+    for offset in OFFSETS:
+        out = here / f"offset{offset:+.1f}"
+        path = out / "adversary.zip"
+        if not path.is_file():
+            with torch.no_grad():
+                bias[0] = trained + offset
+            out.mkdir(parents=True, exist_ok=True)
+            atomic_write(path, model.save)
+        records = evaluate_attack(check, path, out, s.n_envs)
+        collisions = [r.collision for r in records]
+        attacks = [r.attacks for r in records]
+        tried[offset] = {"CR": sum(collisions) / n, "ANA": sum(attacks) / n,
+                         "AE": attack_efficiency(collisions, attacks)}  # fmt: skip
+        steps += sum(r.steps for r in records)
+        if progress:
+            m = tried[offset]
+            progress(f"switch offset {offset:+.1f}: CR {m['CR']:.2f}, ANA {m['ANA']:.2f}, AE {m['AE']:.3f} "
+                     f"on {n} calibration episodes")  # fmt: skip
+    best = max(OFFSETS, key=lambda b: tried[b]["AE"])  # the first of equals: the nearest 0
+    with torch.no_grad():
+        bias[0] = trained + best
+    if progress:
+        progress(f"switch threshold: offset {best:+.1f} kept")
+    return {"episodes": n, "offset": best, "tried": {f"{b:+.1f}": m for b, m in tried.items()},
+            "env_steps": steps}  # fmt: skip

@@ -1,0 +1,70 @@
+"""The switch's threshold, chosen after training on episodes of its own (real SUMO, forced lures: cheap)."""
+
+from __future__ import annotations
+
+import json
+import zipfile
+from pathlib import Path
+
+import pytest
+
+from attacks.calibration import OFFSETS
+from attacks.runner import run_attack
+from robustdrive import seeds
+from robustdrive.attack_settings import RECIPES, AttackSettings
+
+
+def _switch_bias(zip_path: Path) -> float:
+    import io
+
+    import torch
+
+    with zipfile.ZipFile(zip_path) as zf:
+        return float(torch.load(io.BytesIO(zf.read("policy.pth")), weights_only=True)["action_net.bias"][0])
+
+
+def test_the_offset_with_the_best_ae_is_kept_in_the_saved_adversary(tmp_path: Path) -> None:
+    """An adversary whose switch starts at the paper's mean 0 (attacking about half the steps): each offset
+    is measured on the calibration seeds, the best AE's is baked into ``adversary.zip``, and the env steps
+    are counted."""
+    s = AttackSettings(attack="action-modification", victim="driver:cautious", env="robustdrive/LeftTurn-v2",
+                       episodes=2, budget=3, timesteps=64, hyperparams={"n_steps": 64, "batch_size": 32},
+                       calibrate_episodes=3)  # fmt: skip
+    out = tmp_path / "run"
+    run_attack(s, out)
+    cost = json.loads((out / "train.json").read_text())
+    cal = cost["calibration"]
+    assert cal["episodes"] == 3 and list(cal["tried"]) == [f"{b:+.1f}" for b in OFFSETS]
+    assert cal["tried"][f"{cal['offset']:+.1f}"]["AE"] == max(m["AE"] for m in cal["tried"].values())
+    (here,) = (out / "calibration").iterdir()  # named by the trained policy's weights
+    trained = _switch_bias(here / "offset+0.0" / "adversary.zip")
+    assert _switch_bias(out / "adversary.zip") == pytest.approx(trained + cal["offset"], abs=1e-6)
+    assert _switch_bias(here / "offset-0.4" / "adversary.zip") == pytest.approx(trained - 0.4, abs=1e-6)
+    # the calibration episodes are seeds of their own range, and their steps are paid for
+    (chunk,) = (here / "offset+0.0" / "records").iterdir()
+    first = seeds.ADVERSARY_CALIBRATION.start
+    assert chunk.name == f"{first:06d}-{first + 2:06d}.json"
+    assert cal["env_steps"] > 0 and cost["env_steps"] >= cal["env_steps"]
+    # a lower threshold attacks at fewer states: the deepest offset spends the least
+    assert cal["tried"]["-0.4"]["ANA"] <= cal["tried"]["+0.0"]["ANA"]
+
+
+def test_calibration_is_refused_where_there_is_no_switch(tmp_path: Path) -> None:
+    s = AttackSettings(attack="unlimited", victim="zoo:ppo-paper", env="robustdrive/LeftTurn-v0", episodes=1,
+                       timesteps=8, calibrate_episodes=2)  # fmt: skip
+    with pytest.raises(ValueError, match="unlimited has none"):
+        run_attack(s, tmp_path / "x")
+    assert not (tmp_path / "x").exists()
+    with pytest.raises(ValueError, match="--calibrate-episodes must be >= 0"):
+        AttackSettings(calibrate_episodes=-1)
+
+
+def test_the_teacher_recipe_is_the_strong_one_with_the_teacher_dagger_and_calibration() -> None:
+    teach = AttackSettings.from_dict({"recipe": "teacher"})
+    strong = AttackSettings.from_dict({"recipe": "strong"})
+    assert (teach.timesteps, teach.counterfactual, teach.hyperparams) == (
+        strong.timesteps, strong.counterfactual, strong.hyperparams)  # fmt: skip
+    assert (teach.teacher, teach.teacher_episodes, teach.dagger_episodes, teach.calibrate_episodes) == (
+        "hindsight", 400, 100, 100)  # fmt: skip
+    assert set(RECIPES["teacher"]) >= set(RECIPES["strong"])
+    assert AttackSettings.from_dict(teach.to_dict()) == teach
