@@ -25,7 +25,7 @@ from robustdrive.io import atomic_write
 
 #: Offsets of the switch's mean tried, nearest 0 first (the tie-break: the policy as trained is kept when
 #: lowering its threshold buys nothing).
-OFFSETS = (0.0, -0.1, -0.2, -0.3, -0.4)
+OFFSETS = (0.0, -0.1, -0.2, -0.3, -0.4, -0.5, -0.6)
 
 
 def calibrate_switch(

@@ -39,14 +39,14 @@ def test_the_offset_with_the_best_ae_is_kept_in_the_saved_adversary(tmp_path: Pa
     (here,) = (out / "calibration").iterdir()  # named by the trained policy's weights
     trained = _switch_bias(here / "offset+0.0" / "adversary.zip")
     assert _switch_bias(out / "adversary.zip") == pytest.approx(trained + cal["offset"], abs=1e-6)
-    assert _switch_bias(here / "offset-0.4" / "adversary.zip") == pytest.approx(trained - 0.4, abs=1e-6)
+    assert _switch_bias(here / "offset-0.6" / "adversary.zip") == pytest.approx(trained - 0.6, abs=1e-6)
     # the calibration episodes are seeds of their own range, and their steps are paid for
     (chunk,) = (here / "offset+0.0" / "records").iterdir()
     first = seeds.ADVERSARY_CALIBRATION.start
     assert chunk.name == f"{first:06d}-{first + 2:06d}.json"
     assert cal["env_steps"] > 0 and cost["env_steps"] >= cal["env_steps"]
     # a lower threshold attacks at fewer states: the deepest offset spends the least
-    assert cal["tried"]["-0.4"]["ANA"] <= cal["tried"]["+0.0"]["ANA"]
+    assert cal["tried"]["-0.6"]["ANA"] <= cal["tried"]["+0.0"]["ANA"]
 
 
 def test_calibration_is_refused_where_there_is_no_switch(tmp_path: Path) -> None:
