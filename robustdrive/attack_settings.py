@@ -335,7 +335,7 @@ RECIPES: dict[str, dict[str, Any]] = {
     "paper": {},
     "strong": _STRONG,
     "teacher": {**_STRONG, "teacher": "hindsight", "teacher_episodes": 400, "dagger_episodes": 100,
-                "calibrate_episodes": 100},
+                "calibrate_episodes": 300},
 }  # fmt: skip
 #: The fields a recipe may set: their flags stay ``None`` unless given, so that the recipe fills them.
 RECIPE_FIELDS = ("timesteps", "clip", "playout", "counterfactual", "switch_bias", "hyperparams", "teacher",

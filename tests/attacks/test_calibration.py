@@ -65,6 +65,6 @@ def test_the_teacher_recipe_is_the_strong_one_with_the_teacher_dagger_and_calibr
     assert (teach.timesteps, teach.counterfactual, teach.hyperparams) == (
         strong.timesteps, strong.counterfactual, strong.hyperparams)  # fmt: skip
     assert (teach.teacher, teach.teacher_episodes, teach.dagger_episodes, teach.calibrate_episodes) == (
-        "hindsight", 400, 100, 100)  # fmt: skip
+        "hindsight", 400, 100, 300)  # fmt: skip
     assert set(RECIPES["teacher"]) >= set(RECIPES["strong"])
     assert AttackSettings.from_dict(teach.to_dict()) == teach
