@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import zipfile
 from pathlib import Path
@@ -9,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from attacks.calibration import OFFSETS
-from attacks.runner import run_attack
+from attacks.runner import compare_attacks, run_attack
 from robustdrive import seeds
 from robustdrive.attack_settings import RECIPES, AttackSettings
 
@@ -57,6 +58,17 @@ def test_calibration_is_refused_where_there_is_no_switch(tmp_path: Path) -> None
     assert not (tmp_path / "x").exists()
     with pytest.raises(ValueError, match="--calibrate-episodes must be >= 0"):
         AttackSettings(calibrate_episodes=-1)
+
+
+def test_a_recipes_calibration_leaves_the_rules_it_is_compared_with_alone(tmp_path: Path) -> None:
+    """`attack --recipe teacher --compare timed`: the recipe's calibration applies to the adversary's
+    switch; the rule is run as itself beside it, not refused."""
+    s = AttackSettings(attack="sparse", victim="driver:cautious", env="robustdrive/LeftTurn-v2", episodes=2,
+                       force=True, calibrate_episodes=300)  # fmt: skip
+    clean = run_attack(dataclasses.replace(s, attack="none", calibrate_episodes=0), tmp_path / "none")
+    (timed,) = compare_attacks(s, clean.records, ["timed"], tmp_path / "run")
+    assert timed.attack == "timed" and timed.test.only_a + timed.test.only_b <= 2
+    assert "calibrate_episodes" not in (tmp_path / "run" / "compare" / "timed" / "config.yaml").read_text()
 
 
 def test_the_teacher_recipe_is_the_strong_one_with_the_teacher_dagger_and_calibration() -> None:
