@@ -13,13 +13,14 @@ the saved adversary is a PPO policy like any other, and at test time nothing of 
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
 from attacks.build import weights_digest
 from robustdrive import seeds
 from robustdrive.attack_settings import AttackSettings
+from robustdrive.evaluation import EpisodeRecord
 from robustdrive.evaluation.metrics import attack_efficiency
 from robustdrive.io import atomic_write
 
@@ -28,8 +29,17 @@ from robustdrive.io import atomic_write
 OFFSETS = (0.0, -0.1, -0.2, -0.3, -0.4, -0.5, -0.6)
 
 
+#: How an adversary is evaluated: ``(settings, adversary.zip, out, workers)`` → its episodes' records
+#: (:func:`attacks.runner.evaluate_attack`, passed in by the runner that calls the calibration).
+Evaluate = Callable[[AttackSettings, Path, Path, int], Sequence[EpisodeRecord]]
+
+
 def calibrate_switch(
-    s: AttackSettings, model: Any, folder: Path, progress: Callable[[str], None] | None = None
+    s: AttackSettings,
+    model: Any,
+    folder: Path,
+    evaluate: Evaluate,
+    progress: Callable[[str], None] | None = None,
 ) -> dict[str, Any]:
     """Shift ``model``'s switch mean by the offset of :data:`OFFSETS` with the best AE on
     ``s.calibrate_episodes`` episodes (budget Γ, ``s.n_envs`` processes); returns what each offset got.
@@ -38,8 +48,6 @@ def calibrate_switch(
     policy>/offset<b>/``, so an interrupted calibration resumes.
     """
     import torch
-
-    from attacks.runner import evaluate_attack
 
     n = s.calibrate_episodes
     first = seeds.ADVERSARY_CALIBRATION.at(0, n)
@@ -57,7 +65,7 @@ def calibrate_switch(
                 bias[0] = trained + offset
             out.mkdir(parents=True, exist_ok=True)
             atomic_write(path, model.save)
-        records = evaluate_attack(check, path, out, s.n_envs)
+        records = evaluate(check, path, out, s.n_envs)
         collisions = [r.collision for r in records]
         attacks = [r.attacks for r in records]
         tried[offset] = {"CR": sum(collisions) / n, "ANA": sum(attacks) / n,

@@ -159,7 +159,7 @@ def train_adversary(
     if s.calibrate_episodes:
         from attacks.calibration import calibrate_switch
 
-        cost["calibration"] = calibrate_switch(s, model, out / "calibration", progress)
+        cost["calibration"] = calibrate_switch(s, model, out / "calibration", evaluate_attack, progress)
         cost["env_steps"] += cost["calibration"]["env_steps"]
     cost["seconds"] = time.perf_counter() - t0
     path = out / "adversary.zip"
