@@ -67,7 +67,8 @@ def test_a_recipes_calibration_leaves_the_rules_it_is_compared_with_alone(tmp_pa
                        force=True, calibrate_episodes=300)  # fmt: skip
     clean = run_attack(dataclasses.replace(s, attack="none", calibrate_episodes=0), tmp_path / "none")
     (timed,) = compare_attacks(s, clean.records, ["timed"], tmp_path / "run")
-    assert timed.attack == "timed" and timed.test.only_a + timed.test.only_b <= 2
+    assert timed.attack == "timed" and timed.summary["seeds"] == [0, 1]
+    assert timed.summary["metrics"]["ANA"]["value"] > 0  # the rule ran as itself: it attacked
     assert "calibrate_episodes" not in (tmp_path / "run" / "compare" / "timed" / "config.yaml").read_text()
 
 
