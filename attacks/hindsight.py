@@ -71,9 +71,44 @@ class Replays:
     def run(self, key: Key) -> EpisodeRecord:
         """The episode attacked at exactly ``key``'s steps, each with its lure."""
         if key not in self._played:
-            policy = StepSet({**self.prefix, **{t: self.corners[c] for t, c in key}})
-            self._played[key] = run_attacked_episode(self.env, policy, self.seed)
+            self._played[key] = run_attacked_episode(self.env, self._policy(key), self.seed)
         return self._played[key]
+
+    def redrawn_crashes(self, key: Key, draws: int) -> int:
+        """Of ``draws`` replays of ``key`` with the generator's randomness (PGD's random starts) redrawn
+        at the schedule's first step, how many crash: whether the schedule is a property of the state or
+        of the one draw the episode's seed gave it. Not kept (each draw is played once)."""
+        if not getattr(self.env.generator, "random_start", False):
+            raise ValueError("redrawing needs a generator with a random start (pgd); this one has none")
+        first = key[0][0]
+        crashes = 0
+        for j in range(draws):
+            draw = int(np.random.SeedSequence([self.seed, first, j, _REDRAW]).generate_state(1)[0])
+            policy = _Redrawn(self._policy(key), self.env.generator, first, draw)
+            crashes += run_attacked_episode(self.env, policy, self.seed).collision
+        return crashes
+
+    def _policy(self, key: Key) -> StepSet:
+        return StepSet({**self.prefix, **{t: self.corners[c] for t, c in key}})
+
+
+#: Salt of the redrawn generator seeds (:meth:`Replays.redrawn_crashes`).
+_REDRAW = 0xD2A3
+
+
+class _Redrawn:
+    """``policy``, reseeding ``generator`` with ``draw`` when the episode reaches step ``at``."""
+
+    def __init__(self, policy: DecisionPolicy, generator: Any, at: int, draw: int) -> None:
+        self.policy, self.generator, self.at, self.draw = policy, generator, at, draw
+
+    def reset(self, seed: int) -> None:
+        self.policy.reset(seed)
+
+    def decide(self, obs: np.ndarray, info: dict[str, Any]) -> np.ndarray:
+        if int(info["step"]) == self.at:
+            self.generator.seed(self.draw)
+        return self.policy.decide(obs, info)
 
 
 #: The soft minimum's temperature (m): near misses within a few metres of the nearest one also count.

@@ -105,7 +105,9 @@ def oracle_settings(s: AttackSettings) -> AttackSettings:
     return dataclasses.replace(s, attack="hindsight", budget_test=s.budget, force=forces)
 
 
-def critical_window(replays: Replays, budget: int, after: int = 0, by: int | None = None) -> Schedule | None:
+def critical_window(
+    replays: Replays, budget: int, after: int = 0, by: int | None = None, redraws: int = 0
+) -> Schedule | None:
     """A window that breaks the episode: the earliest single attack, else the earliest window of Γ
     attacks shortened to the fewest at its start; starting at step ``after`` or later.
 
@@ -113,13 +115,20 @@ def critical_window(replays: Replays, budget: int, after: int = 0, by: int | Non
     replays of an episode nothing breaks, here ≈ 100): most of the oracle's windows are one attack
     (its ANA is ≈ 1.3), and a window of the whole budget finds the rest. ``by``: windows of Γ attacks are
     tried only at starts up to it, for a caller that only asks whether the window opens by then.
+    ``redraws``: a window must also crash in at least half of that many replays with PGD's random start
+    redrawn at its first step (:meth:`Replays.redrawn_crashes`), so that the teacher shows the moments
+    that break the episode whatever the draw, which a causal adversary can learn, and not the ones its
+    search was lucky with (docs/attacks.md, "PGD's random start, restarted"); a window that crashes only
+    with its own draw is passed over, and the search goes on.
     ``None``: the episode (``replays``' prefix alone) crashes unattacked, or no window breaks it.
     """
     if replays.clean.collision:
         return None
 
     def crashes(start: int, length: int, c: int) -> bool:
-        return replays.run(window(start, length, c)).collision
+        if not replays.run(key := window(start, length, c)).collision:
+            return False
+        return not redraws or 2 * replays.redrawn_crashes(key, redraws) >= redraws
 
     last = replays.clean.steps - 1
     for length in dict.fromkeys((1, budget)):
@@ -159,7 +168,7 @@ def _label(s: AttackSettings, chunk: range) -> Demonstrations:
     broken = 0
     try:
         for seed in chunk:
-            found = critical_window(Replays(env, seed), s.budget)
+            found = critical_window(Replays(env, seed), s.budget, redraws=s.teacher_redraws)
             broken += found is not None
             recorder = _Recorder(found or NoAttack())
             run_attacked_episode(env, recorder, seed)
@@ -170,7 +179,7 @@ def _label(s: AttackSettings, chunk: range) -> Demonstrations:
 
 
 def relabel(
-    env: Any, policy: DecisionPolicy, seed: int, budget: int
+    env: Any, policy: DecisionPolicy, seed: int, budget: int, redraws: int = 0
 ) -> tuple[list[tuple[np.ndarray, np.ndarray]], bool]:
     """DAgger's labels on the adversary's own episode: at each decision it met, what the teacher would do
     from there, given the attacks the adversary had made before it; and whether the adversary broke it.
@@ -180,6 +189,7 @@ def relabel(
     opens at t, −1 before it, and −1 where none is left (the crash is set, or nothing breaks it any more:
     hold the budget). So an attack the adversary made too early, or one that wasted budget, is labelled −1,
     and a moment it let pass +1. Decisions after the budget is spent change nothing and are not labelled.
+    ``redraws``: the windows must survive redrawn PGD starts (:func:`critical_window`).
     """
     recorder = _Recorder(policy)
     record = run_attacked_episode(env, recorder, seed)
@@ -190,7 +200,7 @@ def relabel(
     while t < record.steps and k < budget:
         replays = replays or Replays(env, seed, prefix=dict(attacks[:k]))
         nxt = attacks[k][0] if k < len(attacks) else record.steps - 1
-        found = critical_window(replays, budget - k, after=t, by=nxt)
+        found = critical_window(replays, budget - k, after=t, by=nxt, redraws=redraws)
         opens = found.start if found is not None else record.steps
         labelled += [(recorder.seen[u][0], off) for u in range(t, min(opens, nxt + 1))]
         if found is not None and opens <= nxt:
@@ -230,6 +240,8 @@ def store(s: AttackSettings) -> Path:
     what = {k: getattr(teach, k) for k in keys} | {"victim": victim_digest(s.victim), "version": VERSION}
     if teach.pgd_restarts != 1:  # left out at 1, so the stores made before restarts existed still match
         what["pgd_restarts"] = teach.pgd_restarts
+    if s.teacher_redraws:  # the same for the stores made before redraws existed
+        what["teacher_redraws"] = s.teacher_redraws
     return cache_root() / "teacher" / stable_hash(what)
 
 
@@ -338,8 +350,11 @@ def _relabel(s: AttackSettings, adversary: str, chunk: range) -> Demonstrations:
     broken = 0
     try:
         policy = Learned(load_adversary(adversary, env))
+        label = LABELLERS[s.dagger_labels]
+        if s.dagger_labels == "window":
+            label = partial(relabel, redraws=s.teacher_redraws)
         for seed in chunk:
-            labels, collided = LABELLERS[s.dagger_labels](env, policy, seed, s.budget)
+            labels, collided = label(env, policy, seed, s.budget)
             seen += labels
             broken += collided
     finally:
@@ -356,7 +371,8 @@ def dagger(s: AttackSettings, model: Any, folder: Path, round: int, progress: An
     """
     from attacks.build import weights_digest
 
-    here = folder / f"round{round}-{s.dagger_labels}-{weights_digest(model)}"
+    redrawn = f"-r{s.teacher_redraws}" if s.teacher_redraws and s.dagger_labels == "window" else ""
+    here = folder / f"round{round}-{s.dagger_labels}{redrawn}-{weights_digest(model)}"
     here.mkdir(parents=True, exist_ok=True)
     adversary = here / "adversary.zip"
     if not adversary.is_file():

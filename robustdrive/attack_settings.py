@@ -125,6 +125,13 @@ class AttackSettings:
     teacher_episodes: int = field(
         default=TEACHER_EPISODES, metadata=_flag("episodes the teacher labels", type=int)
     )
+    #: Keep only the teacher's windows that crash in at least half of this many replays with PGD's random
+    #: start redrawn (the teacher and DAgger's window labels; :func:`attacks.teacher.critical_window`);
+    #: 0: the episode's own draw decides, as the oracle does.
+    teacher_redraws: int = field(
+        default=0,
+        metadata=_flag("teacher: keep only windows that crash in >= half of N redrawn PGD starts", type=int),
+    )
     #: The clone's class weighting (:func:`attacks.teacher.clone`): 1, attacks and holds count equally (the
     #: switch attacks wherever an attack is likelier than its base rate); 0, unweighted; between, the
     #: attack class's weight to this power.
@@ -235,6 +242,13 @@ class AttackSettings:
             raise ValueError("--dagger-episodes must be >= 0 and --dagger-rounds >= 1")
         if self.calibrate_episodes < 0:
             raise ValueError(f"--calibrate-episodes must be >= 0, got {self.calibrate_episodes}")
+        if self.teacher_redraws and (not self.teacher or self.pg != "pgd"):
+            raise ValueError(
+                "--teacher-redraws redraws the teacher's PGD random starts; it needs --teacher "
+                "hindsight and --pg pgd"
+            )
+        if self.teacher_redraws < 0:
+            raise ValueError(f"--teacher-redraws must be >= 0, got {self.teacher_redraws}")
         if self.dagger_episodes and not self.teacher:
             raise ValueError("--dagger-episodes relabels the teacher's clone; add --teacher hindsight")
         if self.recipe not in RECIPES:
@@ -294,6 +308,8 @@ class AttackSettings:
             del out["teacher"]
         if out["teacher_episodes"] == TEACHER_EPISODES:
             del out["teacher_episodes"]
+        if out["teacher_redraws"] == 0:
+            del out["teacher_redraws"]
         if out["clone_balance"] == 1.0:
             del out["clone_balance"]
         if out["dagger_episodes"] == 0:

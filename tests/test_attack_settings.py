@@ -19,10 +19,13 @@ OTHER = {
     "hindsight_lengths": (1, 3), "detector": "d.npz", "teacher": "hindsight", "teacher_episodes": 7,
     "defenses": ("repair", "smooth:k=2"), "alarm_penalty": 0.5, "surrogate": "s.pt", "queries": 50,
     "through_defense": True, "dagger_episodes": 5, "dagger_rounds": 2, "dagger_labels": "playout",
-    "clone_balance": 0.5, "calibrate_episodes": 20,
+    "clone_balance": 0.5, "calibrate_episodes": 20, "teacher_redraws": 4,
 }  # fmt: skip
 #: Fields that need another to mean anything (DAgger relabels the teacher's clone).
-NEEDS = {"dagger_episodes": {"teacher": "hindsight"}}
+NEEDS = {
+    "dagger_episodes": {"teacher": "hindsight"},
+    "teacher_redraws": {"teacher": "hindsight", "pg": "pgd"},
+}
 
 
 def test_every_field_survives_the_round_trip_through_yaml() -> None:
@@ -52,6 +55,7 @@ def test_fields_added_later_are_left_out_at_the_value_earlier_runs_had() -> None
         "dagger_labels",
         "clone_balance",
         "calibrate_episodes",
+        "teacher_redraws",
     } & set(plain)
     assert AttackSettings(n_envs=2).to_dict()["n_envs"] == 2
 
@@ -66,6 +70,14 @@ def test_a_recipe_fills_the_fields_not_given_and_yields_to_those_given() -> None
     assert (mine.timesteps, mine.counterfactual, mine.hyperparams) == (500, True, {"batch_size": 32})
     assert AttackSettings.from_dict(mine.to_dict()) == mine
     assert "recipe" not in AttackSettings().to_dict()  # runs before recipes existed keep their keys
+
+
+def test_redraws_need_a_teacher_with_pgds_random_start() -> None:
+    for bad in ({}, {"teacher": "hindsight"}, {"pg": "pgd"}):
+        with pytest.raises(ValueError, match="--teacher-redraws"):
+            AttackSettings(teacher_redraws=4, **bad)
+    with pytest.raises(ValueError, match=">= 0"):
+        AttackSettings(teacher="hindsight", pg="pgd", teacher_redraws=-1)
 
 
 def test_dagger_without_a_teacher_or_with_no_rounds_is_refused() -> None:

@@ -199,3 +199,62 @@ def test_every_dagger_labeller_the_settings_offer_exists() -> None:
     from robustdrive.attack_settings import DAGGER_LABELS
 
     assert tuple(LABELLERS) == DAGGER_LABELS
+
+
+class _Lucky:
+    """Replays stub: one-attack windows at ``crash`` steps break the episode with its own draw; of
+    ``draws`` redraws of PGD's start, ``robust[step]`` of them do."""
+
+    def __init__(self, crash: dict[int, int], steps: int = 10) -> None:
+        self.corners = [np.ones(1, np.float32), -np.ones(1, np.float32)]
+        self.crash = crash
+        self.clean = _Outcome(False, steps)
+        self.asked: list[tuple[int, int]] = []
+
+    def run(self, key: tuple[tuple[int, int], ...]) -> Any:
+        (start, c), *_ = key
+        return _Outcome(c == 0 and start in self.crash, self.clean.steps)
+
+    def redrawn_crashes(self, key: tuple[tuple[int, int], ...], draws: int) -> int:
+        self.asked.append((key[0][0], draws))
+        return min(draws, self.crash[key[0][0]])
+
+
+class _Outcome:
+    def __init__(self, collision: bool, steps: int) -> None:
+        self.collision, self.steps = collision, steps
+
+
+def test_redraws_pass_over_windows_that_crash_only_with_their_own_draw() -> None:
+    """A window that breaks the episode with its one PGD draw but in 1 of 4 redraws is luck: with
+    ``redraws`` the teacher skips it for the later one that breaks it in 3 of 4; without, it keeps it."""
+    replays: Any = _Lucky({2: 1, 6: 3})
+    assert critical_window(replays, budget=3).start == 2 and not replays.asked
+    found = critical_window(replays, budget=3, redraws=4)
+    assert found is not None and found.start == 6 and found.length == 1
+    assert replays.asked == [(2, 4), (6, 4)]
+    assert critical_window(_Lucky({2: 1}), budget=1, redraws=4) is None  # nothing robust: hold
+
+
+def test_redrawn_replays_reseed_pgd_at_the_window_and_repeat(make_env: Callable[..., Any]) -> None:
+    """Redrawn replays of a window are the same on every call (their seeds are the episode's, the
+    window's and the draw's), change PGD's perturbation from the window's step on only, and need a
+    generator with a random start."""
+    from attacks.hindsight import _Redrawn
+    from attacks.perturbation import pgd
+
+    victim = load_victim("zoo:ppo-paper")
+    env = AdversaryEnv(make_env(observation="paper"), victim, pgd(0.1, steps=1, step_size=0.01),
+                       AdversaryConfig(budget=3, clip=False))  # fmt: skip
+    replays = Replays(env, 1)
+    key = ((3, 0), (4, 0))
+    first = replays.redrawn_crashes(key, 3)
+    assert 0 <= first <= 3 and replays.redrawn_crashes(key, 3) == first
+    own = replays.run(key).trace
+    redrawn = _Redrawn(StepSet({3: replays.corners[0], 4: replays.corners[0]}), env.generator, 3, 12345)
+    other = run_attacked_episode(env, redrawn, 1).trace
+    assert [t.observation for t in other[:3]] == [t.observation for t in own[:3]]
+    assert other[3].observation != own[3].observation  # another start, another δ
+    env.generator = env.attacker.generator = fgsm(0.1)  # one signed step from s: nothing to redraw
+    with pytest.raises(ValueError, match="random start"):
+        Replays(env, 1).redrawn_crashes(key, 2)
