@@ -350,9 +350,8 @@ def _relabel(s: AttackSettings, adversary: str, chunk: range) -> Demonstrations:
     broken = 0
     try:
         policy = Learned(load_adversary(adversary, env))
-        label = LABELLERS[s.dagger_labels]
-        if s.dagger_labels == "window":
-            label = partial(relabel, redraws=s.teacher_redraws)
+        window_labels = s.dagger_labels == "window"
+        label = partial(relabel, redraws=s.teacher_redraws) if window_labels else LABELLERS[s.dagger_labels]
         for seed in chunk:
             labels, collided = label(env, policy, seed, s.budget)
             seen += labels

@@ -242,13 +242,13 @@ class AttackSettings:
             raise ValueError("--dagger-episodes must be >= 0 and --dagger-rounds >= 1")
         if self.calibrate_episodes < 0:
             raise ValueError(f"--calibrate-episodes must be >= 0, got {self.calibrate_episodes}")
+        if self.teacher_redraws < 0:
+            raise ValueError(f"--teacher-redraws must be >= 0, got {self.teacher_redraws}")
         if self.teacher_redraws and (not self.teacher or self.pg != "pgd"):
             raise ValueError(
                 "--teacher-redraws redraws the teacher's PGD random starts; it needs --teacher "
                 "hindsight and --pg pgd"
             )
-        if self.teacher_redraws < 0:
-            raise ValueError(f"--teacher-redraws must be >= 0, got {self.teacher_redraws}")
         if self.dagger_episodes and not self.teacher:
             raise ValueError("--dagger-episodes relabels the teacher's clone; add --teacher hindsight")
         if self.recipe not in RECIPES:

@@ -202,8 +202,8 @@ def test_every_dagger_labeller_the_settings_offer_exists() -> None:
 
 
 class _Lucky:
-    """Replays stub: one-attack windows at ``crash`` steps break the episode with its own draw; of
-    ``draws`` redraws of PGD's start, ``robust[step]`` of them do."""
+    """Replays stub: a window starting at a step of ``crash`` with the first lure breaks the episode with
+    its own draw, and in ``crash[step]`` of the redraws of PGD's start (at most all of them)."""
 
     def __init__(self, crash: dict[int, int], steps: int = 10) -> None:
         self.corners = [np.ones(1, np.float32), -np.ones(1, np.float32)]
