@@ -38,6 +38,7 @@ from typing import Any
 
 import gymnasium as gym
 import yaml
+from robustdrive.configs import packaged
 from stable_baselines3.common.callbacks import CallbackList
 from stable_baselines3.common.vec_env import VecMonitor
 
@@ -53,7 +54,7 @@ from robustdrive.io import atomic_write, atomic_write_text
 from robustdrive.runs import open_run
 from robustdrive.victims import inspect_sb3, load_victim, victim_env
 from robustdrive.victims.sb3 import slim_sb3
-from robustdrive.victims.training import ALGOS, FrozenActor
+from robustdrive.victims.training import ALGOS, FrozenActor, check_hyperparams
 
 log = logging.getLogger(__name__)
 Say = Callable[[str], None]
@@ -133,6 +134,8 @@ class LoopConfig:
         unknown = sorted(set(self.finetune) - set(ALGOS))
         if unknown:
             raise ValueError(f"finetune names unknown algorithms {unknown}; known: {list(ALGOS)}")
+        for algo, hyperparams in self.finetune.items():
+            check_hyperparams(algo, hyperparams, f"finetune.{algo}")
         check_keys(AttackSettings, self.adversary, "adversary")
         self.regulariser_config()
         check_keys(_Evaluation, self.evaluation, "evaluation")
@@ -191,7 +194,7 @@ def _config_data(name: str, seen: set[str]) -> dict[str, Any]:
         if "/" in name or name.endswith(".yaml") or not ref.is_file():
             raise FileNotFoundError(
                 f"no adversarial-training config {name!r}: pass a YAML file or a packaged name "
-                "(default, timed, noise, every-step, consistency-only, clean-finetune)"
+                f"({', '.join(packaged('adversarial'))})"
             )
         text = ref.read_text()
     try:
@@ -273,7 +276,8 @@ def harden(
     atomic_write(out / "model.zip", model.save)
     cost = {"algo": algo, "victim_steps": config.victim_steps, "seconds": time.perf_counter() - t0,
             "train_seed": train_seed, "attack": s.attack, "adversary": str(adversary) if adversary else None,
-            "regulariser": regulariser.losses, "fresh_critic": fresh_critic}  # fmt: skip
+            "regulariser": regulariser.losses, "fresh_critic": fresh_critic,
+            "behaviour_demonstrations": regulariser.demonstrations}  # fmt: skip
     atomic_write_text(out / "harden.json", json.dumps(cost, indent=2))
     slim_sb3(out / "model.zip", hardened)
     return cost

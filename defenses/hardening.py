@@ -11,8 +11,10 @@ it chooses. Between those updates, :class:`Regulariser` takes gradient steps on 
   fresh batched PGD toward the adversary's lure a' against the actor *as it is now*, and the clean
   action is the target with its gradient stopped (SA-PPO's form, as CARRL applies it at attacked states);
 - the **anchor**, on the clean states of all episodes: the action of the policy the loop started from
-  (π₀), so that clean driving does not decay while the victim learns to hold its actions under attack
-  (for SAC/TD3 it takes the place of FNI's behaviour term, which needs the expert's labels).
+  (π₀), so that clean driving does not decay while the victim learns to hold its actions under attack.
+  An FNI victim fine-tuned with its behaviour term (``bc_weight`` > 0) also gets π₀'s actions on those
+  states as its demonstrations, so the anchor acts in every actor update too: with a fresh critic,
+  FNI's actor between two regulariser runs otherwise undoes them (clean SR 0.96 → 0.71 in one round).
 
 Actions are compared clipped to the action space: two actions the ego executes alike cost nothing.
 The regulariser runs between rollouts for PPO (so each rollout is collected by the policy it updates)
@@ -143,6 +145,8 @@ class Regulariser(BaseCallback):
         self._visited = np.zeros((0, 0), dtype=np.float32)
         self._rollouts = 0
         self._last = 0
+        #: How many demonstrations (clean states labelled by π₀) FNI's behaviour term has now; 0 without.
+        self.demonstrations = 0
         #: Mean losses of the latest run (for logs and tests).
         self.losses: dict[str, float] = {}
 
@@ -154,6 +158,7 @@ class Regulariser(BaseCallback):
         self.bounds = (torch.as_tensor(space.low), torch.as_tensor(space.high))
         self.act_bounds = (torch.as_tensor(act.low), torch.as_tensor(act.high))
         self.optimizer = torch.optim.Adam(actor_parameters(self.model.policy), lr=self.config.learning_rate)
+        self._behaviour = getattr(self.model, "bc_weight", 0.0) > 0
         self._sync()
 
     def _on_step(self) -> bool:
@@ -172,15 +177,33 @@ class Regulariser(BaseCallback):
             if self._rollouts > 1:
                 self.run()
 
+    def _on_rollout_end(self) -> None:
+        # FNI's behaviour term needs demonstrations before its first update: the first states seen.
+        if self._behaviour and not self.demonstrations:
+            self._collect()
+            self._demonstrate()
+
     def _on_training_end(self) -> None:
         self.run()
 
     def run(self) -> None:
         """Pull the envs' samples, take the configured gradient steps, copy the actor to env processes."""
         self._collect()
+        if self._behaviour:
+            self._demonstrate()
         if self.config.active and len(self._visited):
             self._optimise()
         self._sync()
+
+    def _demonstrate(self) -> None:
+        """π₀'s clipped actions on the clean states kept, as FNI's demonstrations."""
+        if not len(self._visited):
+            return
+        obs = torch.as_tensor(self._visited)
+        with torch.no_grad():
+            actions = torch.clamp(self.reference.action_tensor(obs), *self.act_bounds)
+        self.model.set_demonstrations(self._visited, actions.numpy())  # type: ignore[attr-defined]
+        self.demonstrations = len(self._visited)
 
     def _collect(self) -> None:
         keep = self.config.memory

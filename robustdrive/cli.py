@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Any
 
 from robustdrive import __version__
+from robustdrive.configs import packaged
 
 
 def _add_scenario(p: argparse.ArgumentParser) -> None:
@@ -588,8 +589,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--victim", required=True, help="checkpoint .zip or zoo:NAME (PPO, SAC, TD3 or FNI)")
     p.add_argument(
         "--config", default=None,
-        help="YAML file or packaged name (configs/adversarial: default, timed, noise, "
-        "every-step, consistency-only, clean-finetune)",
+        help=f"YAML file or packaged name (configs/adversarial: {', '.join(packaged('adversarial'))})",
     )  # fmt: skip
     p.add_argument("--rounds", type=int, default=None, help="rounds (default: the config's)")
     p.add_argument("--adversary-steps", type=int, default=None, help="attacker training steps a round")

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import inspect
 import io
 import json
 import logging
@@ -107,6 +108,7 @@ class VictimConfig:
             check_keys(DaggerConfig, self.imitation, "imitation")
         elif self.hyperparams.get("bc_weight"):
             raise ValueError("hyperparams.bc_weight needs demonstrations: add an imitation: section")
+        check_hyperparams(self.algo, self.hyperparams, "hyperparams")
         if self.checkpoint_every < 0 or self.curve_every < 0:
             raise ValueError("checkpoint_every and curve_every must be >= 0")
         if self.n_envs < 1:
@@ -192,6 +194,24 @@ def algo_class(algo: str) -> type[BaseAlgorithm]:
     if algo not in classes:
         raise ValueError(f"unknown algo {algo!r}; choose one of {ALGOS}")
     return classes[algo]
+
+
+def check_hyperparams(algo: str, hyperparams: dict[str, Any], where: str) -> None:
+    """Fail with one line, before anything runs, on a setting ``algo``'s class does not take (TD3 has no
+    ``ent_coef``): SB3 would only raise a TypeError once the fine-tuning starts."""
+    cls = algo_class(algo)
+    accepted: set[str] = set()
+    for klass in cls.__mro__:  # up the classes while an __init__ passes **kwargs on
+        init = vars(klass).get("__init__")
+        if init is None:
+            continue
+        params = inspect.signature(init).parameters.values()
+        accepted |= {p.name for p in params if p.kind not in (p.VAR_POSITIONAL, p.VAR_KEYWORD)}
+        if not any(p.kind is p.VAR_KEYWORD for p in params):
+            break
+    unknown = sorted(set(hyperparams) - (accepted - {"self", "policy", "env"}))
+    if unknown:
+        raise ValueError(f"{where}: {cls.__name__} takes no {unknown}")
 
 
 def train_victim(

@@ -79,6 +79,29 @@ def test_the_anchor_brings_the_clean_action_back_to_the_starting_policy() -> Non
     assert after < 0.1 * before
 
 
+def test_fni_s_behaviour_term_gets_the_starting_policy_on_the_clean_states_seen() -> None:
+    """With ``bc_weight`` > 0 the anchor also acts inside FNI's actor loss: its demonstrations are π₀'s
+    clipped actions on every clean state kept, refreshed with each regulariser run."""
+    from types import SimpleNamespace
+
+    from defenses.hardening import Regulariser, RegulariserConfig
+
+    given: list[tuple[np.ndarray, np.ndarray]] = []
+    reference = SimpleNamespace(action_tensor=lambda obs: 3.0 * obs[:, :1])  # leaves [-1, 1]: clipped
+    regulariser = Regulariser(RegulariserConfig(), "fni", reference, 0.1, 5)
+    regulariser.act_bounds = ACT_BOUNDS
+    regulariser.model = SimpleNamespace(set_demonstrations=lambda o, a: given.append((o, a)))
+    regulariser._demonstrate()
+    assert not given and regulariser.demonstrations == 0  # nothing seen yet: FNI keeps none
+    visited = _states(50).numpy()
+    regulariser._visited = visited
+    regulariser._demonstrate()
+    ((obs, actions),) = given
+    np.testing.assert_array_equal(obs, visited)
+    np.testing.assert_allclose(actions, np.clip(3.0 * visited[:, :1], -1.0, 1.0), rtol=1e-6)
+    assert regulariser.demonstrations == 50
+
+
 def _config(**changes: Any) -> LoopConfig:
     """Two tiny rounds: a 128-step sparse attacker, 256 victim steps, 2 evaluation episodes (timed)."""
     tiny_ppo = {"n_steps": 64, "batch_size": 64}
@@ -219,6 +242,32 @@ def test_a_config_with_an_unknown_key_is_a_one_line_error(
     assert len(err) == 1 and "unknown regulariser keys ['consistency']" in err[0]
 
 
+def test_a_setting_the_algorithm_does_not_take_is_a_one_line_error_before_anything_runs(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """SB3 would raise a TypeError only once the fine-tuning starts, after round 0's evaluation."""
+    from robustdrive.victims.training import load_victim_config
+
+    path = tmp_path / "td3-entropy.yaml"
+    path.write_text("base: default\nfinetune: {td3: {ent_coef: 0.01}}\n")
+    assert main(["adversarial-train", "--victim", "zoo:td3", "--config", str(path), "--out",
+                 str(tmp_path / "run")]) == 2  # fmt: skip
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "finetune.td3: TD3 takes no ['ent_coef']" in err[0]
+    assert not (tmp_path / "run").exists()
+    with pytest.raises(ValueError, match=r"hyperparams: PPO takes no \['buffer_size'\]"):
+        load_victim_config("ppo", hyperparams={"buffer_size": 10})
+
+
+def test_every_packaged_config_loads_with_settings_its_algorithms_take() -> None:
+    from robustdrive.configs import packaged
+
+    from defenses.adversarial import load_loop_config
+
+    for name in packaged("adversarial"):
+        assert set(load_loop_config(name).finetune) == {"ppo", "sac", "td3", "fni"}, name
+
+
 def test_baseline_configs_change_only_what_they_name() -> None:
     from defenses.adversarial import load_loop_config
 
@@ -229,6 +278,21 @@ def test_baseline_configs_change_only_what_they_name() -> None:
     assert consistency_only.finetune == ours.finetune and consistency_only.evaluation == ours.evaluation
     assert load_loop_config("clean-finetune").regulariser["consistency_weight"] == 0.0
     assert load_loop_config("noise", rounds=1).rounds == 1
+    hardened = load_loop_config("zoo-hardened")  # the zoo's *-hardened victims: the rule at eps 0.02
+    assert (hardened.adversary["attack"], hardened.epsilon, hardened.rounds) == ("timed", 0.02, 1)
+    assert hardened.regulariser == ours.regulariser and hardened.evaluation == ours.evaluation
+
+
+def test_an_unknown_config_lists_every_packaged_one() -> None:
+    from robustdrive.configs import packaged
+
+    from defenses.adversarial import load_loop_config
+
+    names = packaged("adversarial")
+    assert {"default", "timed", "clean-finetune", "zoo-hardened"} <= set(names)
+    with pytest.raises(FileNotFoundError) as err:
+        load_loop_config("no-such-config")
+    assert all(name in str(err.value) for name in names)
 
 
 @pytest.mark.slow  # real SUMO: one tiny round per off-policy victim kind (~15 s each)
@@ -238,12 +302,16 @@ def test_off_policy_victims_harden_through_the_same_loop(victim: str, tmp_path: 
     config = _config(
         rounds=1, adversary={"attack": "timed"}, victim_steps=192, warmup_steps=96,
         finetune={"sac": off_policy, "td3": off_policy,
-                  "fni": {**off_policy, "model_train_freq": 96, "model_gradient_steps": 10}},
+                  "fni": {**off_policy, "model_train_freq": 96, "model_gradient_steps": 10,
+                          "bc_weight": 1.0}},
         regulariser={"steps": 5, "batch_size": 32, "every": 64},
     )  # fmt: skip
     summary = adversarial_train(config, victim, tmp_path / "run", say=lambda _: None)
     cost = json.loads((tmp_path / "run" / "round-01" / "victim" / "harden.json").read_text())
     assert cost["algo"] == victim.split(":")[1] and cost["regulariser"]["anchor"] > 0.0
+    # FNI's behaviour term learns from π₀ on every clean state the fine-tuning drove through (192 steps).
+    demonstrations = cost["behaviour_demonstrations"]
+    assert demonstrations >= 192 if victim == "zoo:fni" else demonstrations == 0
     from robustdrive.victims import load_victim
 
     hardened, before = load_victim(summary["hardened"]), load_victim(victim)
