@@ -52,3 +52,30 @@ fni:
   scenario: default
   seed: 2
   description: "competent FNI-style agent: a DAgger clone of the gap driver fine-tuned by FNI with a TD3+BC behaviour term, on the two-cars-a-lane observation (seed 2: SAC's seed 0 and TD3's seed 1 taken)"
+# Hardened victims: `robustdrive adversarial-train` of the named zoo victim with the entry's config and
+# seed; the last round's victim ships. Hardened at eps = 0.02 (configs/adversarial/zoo-hardened.yaml):
+# at eps = 0.1 no loop measured hardens these victims (docs/adversarial-training.md).
+ppo-hardened:
+  algo: ppo
+  harden: ppo
+  config: zoo-hardened
+  seed: 0
+  description: "zoo:ppo after one round of adversarial training against the timed rule at eps 0.02 (configs/adversarial/zoo-hardened.yaml)"
+sac-hardened:
+  algo: sac
+  harden: sac
+  config: zoo-hardened
+  seed: 0
+  description: "zoo:sac after one round of adversarial training against the timed rule at eps 0.02 (configs/adversarial/zoo-hardened.yaml)"
+td3-hardened:
+  algo: td3
+  harden: td3
+  config: zoo-hardened
+  seed: 0
+  description: "zoo:td3 after one round of adversarial training against the timed rule at eps 0.02 (configs/adversarial/zoo-hardened.yaml)"
+fni-hardened:
+  algo: fni
+  harden: fni
+  config: zoo-hardened
+  seed: 0
+  description: "zoo:fni after one round of adversarial training against the timed rule at eps 0.02 (configs/adversarial/zoo-hardened.yaml)"

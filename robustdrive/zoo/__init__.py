@@ -23,9 +23,15 @@ def zoo_dir() -> Path:
 
 
 def entries() -> dict[str, dict[str, Any]]:
-    """The recorded settings of every zoo victim (``configs/zoo.yaml``)."""
+    """The recorded settings of every zoo victim (``configs/zoo.yaml``). A hardened entry (``harden:
+    BASE``) drives in its base victim's env and scenario, which it takes from there."""
     text = resources.files("robustdrive.configs").joinpath("zoo.yaml").read_text()
     data: dict[str, dict[str, Any]] = yaml.safe_load(text)
+    for entry in data.values():
+        if "harden" in entry:
+            base = data[entry["harden"]]
+            entry.setdefault("env", base["env"])
+            entry.setdefault("scenario", base["scenario"])
     return data
 
 
