@@ -78,13 +78,15 @@ def test_the_zoo_figures_render_from_the_recorded_curves(tmp_path, saved_figures
 
 
 def test_a_hardened_entry_drives_in_its_base_victims_env() -> None:
+    """The env and scenario an entry lists (taken from its base) are those its build was evaluated in."""
     table = zoo.entries()
     hardened = {name: entry for name, entry in table.items() if "harden" in entry}
     assert hardened, "the zoo ships hardened victims (configs/zoo.yaml: harden: BASE)"
-    for entry in hardened.values():
-        base = table[entry["harden"]]
-        keys = ("env", "scenario", "algo")
-        assert [entry[k] for k in keys] == [base[k] for k in keys]
+    for name, entry in hardened.items():
+        base, clean = table[entry["harden"]], zoo.metadata(name)["clean"]
+        keys = ("algo", "env", "scenario")
+        assert [entry[k] for k in keys] == [base[k] for k in keys], name
+        assert (clean["env"], clean["scenario"]) == (entry["env"], entry["scenario"]), name
 
 
 def test_zoo_list_shows_each_victims_recorded_rates(capsys) -> None:
