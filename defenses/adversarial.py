@@ -53,6 +53,7 @@ from robustdrive.envs.subproc import vectorise
 from robustdrive.io import atomic_write, atomic_write_text
 from robustdrive.runs import open_run
 from robustdrive.victims import inspect_sb3, load_victim, victim_env
+from robustdrive.victims.behaviour import ADDED_TO as BEHAVIOUR_ADDED_TO
 from robustdrive.victims.sb3 import slim_sb3
 from robustdrive.victims.training import ALGOS, FrozenActor, check_hyperparams
 
@@ -135,7 +136,8 @@ class LoopConfig:
         if unknown:
             raise ValueError(f"finetune names unknown algorithms {unknown}; known: {list(ALGOS)}")
         for algo, hyperparams in self.finetune.items():
-            check_hyperparams(algo, hyperparams, f"finetune.{algo}")
+            extra = ("bc_weight",) if algo in BEHAVIOUR_ADDED_TO else ()
+            check_hyperparams(algo, hyperparams, f"finetune.{algo}", extra)
         check_keys(AttackSettings, self.adversary, "adversary")
         self.regulariser_config()
         check_keys(_Evaluation, self.evaluation, "evaluation")
@@ -261,11 +263,13 @@ def harden(
     venv = VecMonitor(vectorise(fns))
     train_seed = seeds.HARDENING.at(1_000 * config.seed + round_)
     try:
-        model, fresh_critic = trainable_model(str(victim), venv, config.finetune.get(algo, {}), train_seed,
-                                              str(out / "tb"))  # fmt: skip
+        hyperparams = dict(config.finetune.get(algo, {}))
+        # SB3's SAC and TD3 take no bc_weight: the regulariser adds their behaviour term (FNI has its own).
+        behaviour = float(hyperparams.pop("bc_weight", 0.0)) if algo in BEHAVIOUR_ADDED_TO else 0.0
+        model, fresh_critic = trainable_model(str(victim), venv, hyperparams, train_seed, str(out / "tb"))
         venv.seed(train_seed)
         regulariser = Regulariser(config.regulariser_config(), algo, load_victim(reference), s.epsilon,
-                                  s.pgd_steps, seed=train_seed)  # fmt: skip
+                                  s.pgd_steps, seed=train_seed, behaviour_weight=behaviour)  # fmt: skip
         hooks = [
             regulariser,
             *([FrozenActor(config.warmup_steps)] if fresh_critic and config.warmup_steps else []),

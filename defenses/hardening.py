@@ -12,9 +12,10 @@ it chooses. Between those updates, :class:`Regulariser` takes gradient steps on 
   action is the target with its gradient stopped (SA-PPO's form, as CARRL applies it at attacked states);
 - the **anchor**, on the clean states of all episodes: the action of the policy the loop started from
   (π₀), so that clean driving does not decay while the victim learns to hold its actions under attack.
-  An FNI victim fine-tuned with its behaviour term (``bc_weight`` > 0) also gets π₀'s actions on those
-  states as its demonstrations, so the anchor acts in every actor update too: with a fresh critic,
-  FNI's actor between two regulariser runs otherwise undoes them (clean SR 0.96 → 0.71 in one round).
+  A victim fine-tuned with a behaviour term (``bc_weight`` > 0: FNI's own, or for SAC and TD3 a
+  :class:`robustdrive.victims.behaviour.BehaviourTerm`) also gets π₀'s actions on those states as its
+  demonstrations, so the anchor acts in every actor update too: with a fresh critic, FNI's actor
+  between two regulariser runs otherwise undoes them (clean SR 0.96 → 0.71 in one round).
 
 Actions are compared clipped to the action space: two actions the ego executes alike cost nothing.
 The regulariser runs between rollouts for PPO (so each rollout is collected by the policy it updates)
@@ -35,6 +36,8 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
 
 from robustdrive.victims import SB3Victim, inspect_sb3
+from robustdrive.victims.behaviour import BehaviourTerm
+from robustdrive.victims.fni import FNI
 from robustdrive.victims.imitation import actor_parameters
 from robustdrive.victims.sb3 import UNUSED_PARTS, policy_state
 from robustdrive.victims.training import algo_class
@@ -129,15 +132,17 @@ class Regulariser(BaseCallback):
     """The consistency term and the anchor as gradient steps on the actor, between the algorithm's own
     updates; it also keeps the attacker's copies of the victim in env processes up to date.
 
-    ``reference`` is π₀ (a frozen victim); ``epsilon`` and ``pgd_steps`` are the attack's.
+    ``reference`` is π₀ (a frozen victim); ``epsilon`` and ``pgd_steps`` are the attack's;
+    ``behaviour_weight`` > 0 adds the behaviour term to a SAC or TD3 victim's actor updates.
     """
 
     def __init__(
         self, config: RegulariserConfig, algo: str, reference: Any, epsilon: float, pgd_steps: int,
-        seed: int = 0,
+        seed: int = 0, behaviour_weight: float = 0.0,
     ) -> None:  # fmt: skip
         super().__init__()
         self.config, self.algo, self.reference = config, algo, reference
+        self.behaviour_weight = behaviour_weight
         self.epsilon, self.pgd_steps = epsilon, pgd_steps
         self._rng = np.random.default_rng(seed)
         self._strikes = np.zeros((0, 0), dtype=np.float32)
@@ -145,7 +150,7 @@ class Regulariser(BaseCallback):
         self._visited = np.zeros((0, 0), dtype=np.float32)
         self._rollouts = 0
         self._last = 0
-        #: How many demonstrations (clean states labelled by π₀) FNI's behaviour term has now; 0 without.
+        #: How many demonstrations (clean states labelled by π₀) the behaviour term has now; 0 without.
         self.demonstrations = 0
         #: Mean losses of the latest run (for logs and tests).
         self.losses: dict[str, float] = {}
@@ -158,7 +163,11 @@ class Regulariser(BaseCallback):
         self.bounds = (torch.as_tensor(space.low), torch.as_tensor(space.high))
         self.act_bounds = (torch.as_tensor(act.low), torch.as_tensor(act.high))
         self.optimizer = torch.optim.Adam(actor_parameters(self.model.policy), lr=self.config.learning_rate)
-        self._behaviour = getattr(self.model, "bc_weight", 0.0) > 0
+        self._behaviour: BehaviourTerm | FNI | None = None
+        if self.behaviour_weight > 0:
+            self._behaviour = BehaviourTerm(self.model, self.behaviour_weight)  # type: ignore[arg-type]
+        elif isinstance(self.model, FNI) and self.model.bc_weight > 0:
+            self._behaviour = self.model
         self._sync()
 
     def _on_step(self) -> bool:
@@ -178,31 +187,37 @@ class Regulariser(BaseCallback):
                 self.run()
 
     def _on_rollout_end(self) -> None:
-        # FNI's behaviour term needs demonstrations before its first update: the first states seen.
-        if self._behaviour and not self.demonstrations:
+        # The behaviour term needs demonstrations before the first update: the first states seen.
+        if self._behaviour is not None and not self.demonstrations:
             self._collect()
             self._demonstrate()
 
     def _on_training_end(self) -> None:
         self.run()
+        if isinstance(self._behaviour, BehaviourTerm):
+            self._behaviour.close()
 
     def run(self) -> None:
         """Pull the envs' samples, take the configured gradient steps, copy the actor to env processes."""
         self._collect()
-        if self._behaviour:
-            self._demonstrate()
+        self._demonstrate()
         if self.config.active and len(self._visited):
             self._optimise()
+        if isinstance(self._behaviour, BehaviourTerm) and self._behaviour.losses:
+            # The term's loss over the actor updates since the last run (FNI logs its own).
+            self.losses["behaviour"] = float(np.mean(self._behaviour.losses))
+            self.logger.record("harden/behaviour", self.losses["behaviour"])
+            self._behaviour.losses.clear()
         self._sync()
 
     def _demonstrate(self) -> None:
-        """π₀'s clipped actions on the clean states kept, as FNI's demonstrations."""
-        if not len(self._visited):
+        """π₀'s clipped actions on the clean states kept, in the actor's range, as the demonstrations."""
+        if self._behaviour is None or not len(self._visited):
             return
         obs = torch.as_tensor(self._visited)
         with torch.no_grad():
             actions = torch.clamp(self.reference.action_tensor(obs), *self.act_bounds)
-        self.model.set_demonstrations(self._visited, actions.numpy())  # type: ignore[attr-defined]
+        self._behaviour.set_demonstrations(self._visited, self.model.policy.scale_action(actions.numpy()))
         self.demonstrations = len(self._visited)
 
     def _collect(self) -> None:

@@ -44,6 +44,8 @@ from stable_baselines3.common.utils import polyak_update
 from stable_baselines3.common.vec_env import VecNormalize
 from torch import nn
 
+from robustdrive.victims.behaviour import as_demonstrations, behaviour_loss, sample_demonstrations
+
 #: Floor of the normaliser's standard deviations: constant features must not blow up imagined inputs.
 _MIN_STD = 1e-2
 
@@ -287,20 +289,14 @@ class FNI(SAC):
 
     def set_demonstrations(self, obs: np.ndarray, actions: np.ndarray) -> None:
         """The (observation, action) pairs the behaviour term keeps the actor's mean near."""
-        if len(obs) != len(actions) or len(obs) == 0:
-            raise ValueError(f"demonstrations need one action per observation: {len(obs)}, {len(actions)}")
-        x = torch.as_tensor(np.asarray(obs), dtype=torch.float32, device=self.device)
-        y = torch.as_tensor(np.asarray(actions), dtype=torch.float32, device=self.device)
-        self.demonstrations = (x, y.reshape(len(x), -1))
+        self.demonstrations = as_demonstrations(obs, actions, self.device)
 
     def _behaviour_loss(self, batch_size: int) -> torch.Tensor:
         """Mean squared gap between the actor's mean action and the demonstrated one, on a minibatch."""
         if self.demonstrations is None:
             raise ValueError("FNI's bc_weight needs demonstrations: add an imitation: section to the config")
-        obs, actions = self.demonstrations
-        idx = torch.randint(len(obs), (batch_size,), device=self.device)
-        mean = self.actor(obs[idx], deterministic=True)
-        return (mean - actions[idx]).square().mean()
+        obs, actions = sample_demonstrations(self.demonstrations, batch_size)
+        return behaviour_loss(self.actor(obs, deterministic=True), actions)
 
     @property
     def beta(self) -> float:

@@ -196,11 +196,14 @@ def algo_class(algo: str) -> type[BaseAlgorithm]:
     return classes[algo]
 
 
-def check_hyperparams(algo: str, hyperparams: dict[str, Any], where: str) -> None:
+def check_hyperparams(
+    algo: str, hyperparams: dict[str, Any], where: str, extra: tuple[str, ...] = ()
+) -> None:
     """Fail with one line, before anything runs, on a setting ``algo``'s class does not take (TD3 has no
-    ``ent_coef``): SB3 would only raise a TypeError once the fine-tuning starts."""
+    ``ent_coef``) and that is not one of ``extra`` (what the caller handles itself): SB3 would only raise
+    a TypeError once the fine-tuning starts."""
     cls = algo_class(algo)
-    accepted: set[str] = set()
+    accepted: set[str] = set(extra)
     for klass in cls.__mro__:  # up the classes while an __init__ passes **kwargs on
         init = vars(klass).get("__init__")
         if init is None:

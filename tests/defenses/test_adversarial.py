@@ -79,9 +79,10 @@ def test_the_anchor_brings_the_clean_action_back_to_the_starting_policy() -> Non
     assert after < 0.1 * before
 
 
-def test_fni_s_behaviour_term_gets_the_starting_policy_on_the_clean_states_seen() -> None:
-    """With ``bc_weight`` > 0 the anchor also acts inside FNI's actor loss: its demonstrations are π₀'s
-    clipped actions on every clean state kept, refreshed with each regulariser run."""
+def test_the_behaviour_term_gets_the_starting_policy_on_the_clean_states_seen() -> None:
+    """With ``bc_weight`` > 0 the anchor also acts inside the actor loss (FNI's own term, SAC's and TD3's
+    added one): its demonstrations are π₀'s clipped actions on every clean state kept, refreshed with
+    each regulariser run, in the actor's action range."""
     from types import SimpleNamespace
 
     from defenses.hardening import Regulariser, RegulariserConfig
@@ -90,15 +91,16 @@ def test_fni_s_behaviour_term_gets_the_starting_policy_on_the_clean_states_seen(
     reference = SimpleNamespace(action_tensor=lambda obs: 3.0 * obs[:, :1])  # leaves [-1, 1]: clipped
     regulariser = Regulariser(RegulariserConfig(), "fni", reference, 0.1, 5)
     regulariser.act_bounds = ACT_BOUNDS
-    regulariser.model = SimpleNamespace(set_demonstrations=lambda o, a: given.append((o, a)))
+    regulariser.model = SimpleNamespace(policy=SimpleNamespace(scale_action=lambda a: a / 2))
+    regulariser._behaviour = SimpleNamespace(set_demonstrations=lambda o, a: given.append((o, a)))
     regulariser._demonstrate()
-    assert not given and regulariser.demonstrations == 0  # nothing seen yet: FNI keeps none
+    assert not given and regulariser.demonstrations == 0  # nothing seen yet: none kept
     visited = _states(50).numpy()
     regulariser._visited = visited
     regulariser._demonstrate()
     ((obs, actions),) = given
     np.testing.assert_array_equal(obs, visited)
-    np.testing.assert_allclose(actions, np.clip(3.0 * visited[:, :1], -1.0, 1.0), rtol=1e-6)
+    np.testing.assert_allclose(actions, np.clip(3.0 * visited[:, :1], -1.0, 1.0) / 2, rtol=1e-6)
     assert regulariser.demonstrations == 50
 
 
@@ -257,6 +259,14 @@ def test_a_setting_the_algorithm_does_not_take_is_a_one_line_error_before_anythi
     assert not (tmp_path / "run").exists()
     with pytest.raises(ValueError, match=r"hyperparams: PPO takes no \['buffer_size'\]"):
         load_victim_config("ppo", hyperparams={"buffer_size": 10})
+    # The loop adds TD3's behaviour term itself; PPO has none.
+    from defenses.adversarial import load_loop_config
+
+    path.write_text("base: default\nfinetune: {td3: {bc_weight: 2.0}}\n")
+    assert load_loop_config(path).finetune["td3"]["bc_weight"] == 2.0
+    path.write_text("base: default\nfinetune: {ppo: {bc_weight: 2.0}}\n")
+    with pytest.raises(ValueError, match=r"finetune.ppo: PPO takes no \['bc_weight'\]"):
+        load_loop_config(path)
 
 
 def test_every_packaged_config_loads_with_settings_its_algorithms_take() -> None:
@@ -301,7 +311,7 @@ def test_off_policy_victims_harden_through_the_same_loop(victim: str, tmp_path: 
     off_policy = {"learning_starts": 64, "batch_size": 32}
     config = _config(
         rounds=1, adversary={"attack": "timed"}, victim_steps=192, warmup_steps=96,
-        finetune={"sac": off_policy, "td3": off_policy,
+        finetune={"sac": {**off_policy, "bc_weight": 1.0}, "td3": {**off_policy, "bc_weight": 1.0},
                   "fni": {**off_policy, "model_train_freq": 96, "model_gradient_steps": 10,
                           "bc_weight": 1.0}},
         regulariser={"steps": 5, "batch_size": 32, "every": 64},
@@ -309,9 +319,10 @@ def test_off_policy_victims_harden_through_the_same_loop(victim: str, tmp_path: 
     summary = adversarial_train(config, victim, tmp_path / "run", say=lambda _: None)
     cost = json.loads((tmp_path / "run" / "round-01" / "victim" / "harden.json").read_text())
     assert cost["algo"] == victim.split(":")[1] and cost["regulariser"]["anchor"] > 0.0
-    # FNI's behaviour term learns from π₀ on every clean state the fine-tuning drove through (192 steps).
-    demonstrations = cost["behaviour_demonstrations"]
-    assert demonstrations >= 192 if victim == "zoo:fni" else demonstrations == 0
+    # The behaviour term learns from π₀ on every clean state the fine-tuning drove through (192 steps);
+    # SAC's and TD3's is the regulariser's (FNI logs its own).
+    assert cost["behaviour_demonstrations"] >= 192
+    assert ("behaviour" in cost["regulariser"]) == (victim != "zoo:fni")
     from robustdrive.victims import load_victim
 
     hardened, before = load_victim(summary["hardened"]), load_victim(victim)
