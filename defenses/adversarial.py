@@ -29,7 +29,7 @@ import json
 import logging
 import shutil
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from functools import partial
 from importlib import resources
@@ -37,6 +37,7 @@ from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
+import numpy as np
 import yaml
 from robustdrive.configs import packaged
 from stable_baselines3.common.callbacks import CallbackList
@@ -50,6 +51,8 @@ from robustdrive import seeds
 from robustdrive.attack_settings import AttackSettings
 from robustdrive.config import check_keys
 from robustdrive.envs.subproc import vectorise
+from robustdrive.evaluation.metrics import paired_test
+from robustdrive.evaluation.rollout import EpisodeRecord
 from robustdrive.io import atomic_write, atomic_write_text
 from robustdrive.runs import open_run
 from robustdrive.victims import inspect_sb3, load_victim, victim_env
@@ -456,6 +459,75 @@ def rounds_table(rounds: list[dict[str, Any]]) -> str:
     counts = ", ".join(f"{a} {n}" for a, n in episodes.items())
     lines.append(f"Episodes a cell: {counts} (held-out evaluation seeds from 0); round 0: before hardening.")
     return "\n".join(lines) + "\n"
+
+
+def seeds_table(runs: Sequence[Path]) -> str:
+    """Markdown: each round's clean driving and attackers' CRs as the median [min, max] over the training
+    seeds of ``runs`` (run folders of one victim and config that differ only in the seed), and each
+    seed's last round paired with its round 0 on the same episodes (McNemar)."""
+    if not runs:
+        raise ValueError("give at least one adversarial-training run folder")
+    rounds = [_finished(run) for run in runs]
+    configs = [_comparable_config(run) for run in runs]
+    seeds = [int(yaml.safe_load((run / "config.yaml").read_text())["seed"]) for run in runs]
+    if len(set(seeds)) < len(seeds):
+        raise ValueError(f"the runs repeat a training seed ({seeds}): give each seed's run once")
+    for run, config in zip(runs[1:], configs[1:], strict=True):
+        if config != configs[0]:
+            raise ValueError(f"{run} and {runs[0]} differ in more than the seed: compare runs of one config")
+    last = min(len(r) for r in rounds) - 1
+    names = [a for a in rounds[0][0]["attacks"] if a != "none"]
+
+    def cell(values: list[float], digits: int = 2) -> str:
+        return f"{np.median(values):.{digits}f} [{min(values):.{digits}f}, {max(values):.{digits}f}]"
+
+    def crs(k: int, attack: str) -> list[float]:
+        return [r[k]["attacks"][attack]["metrics"]["CR"]["value"] for r in rounds]
+
+    head = ["round", "clean SR", "clean CR", "clean AS (m/s)", *[f"{a} CR" for a in names], "worst CR"]
+    lines = ["| " + " | ".join(head) + " |", "|---" * len(head) + "|"]
+    for k in range(last + 1):
+        clean = [[r[k]["clean"][m]["value"] for r in rounds] for m in ("SR", "CR", "AS")]
+        worst = [r[k]["worst_attack_cr"]["value"] for r in rounds if r[k]["worst_attack_cr"]]
+        cells = [cell(clean[0]), cell(clean[1]), cell(clean[2], 1), *(cell(crs(k, a)) for a in names)]
+        lines.append(f"| {k} | " + " | ".join(cells) + f" | {cell(worst) if worst else '–'} |")
+    episodes = ", ".join(f"{a} {v['episodes']}" for a, v in rounds[0][0]["attacks"].items())
+    lines += ["", f"Median [min, max] over {len(runs)} training seed(s) ({', '.join(map(str, seeds))}); "
+              f"episodes a cell: {episodes} (held-out seeds from 0); round 0: before hardening.",
+              ""]  # fmt: skip
+    if last > 0:
+        lines += [f"Round {last} against round 0, each seed on the same episodes (broken only after / only "
+                  "before, McNemar p):", "", "| seed | " + " | ".join(["none", *names]) + " |",
+                  "|---" * (len(names) + 2) + "|"]  # fmt: skip
+        for run, seed in zip(runs, seeds, strict=True):
+            tests = [paired_test(_records(run, last, a), _records(run, 0, a)) for a in ["none", *names]]
+            lines.append(f"| {seed} | " + " | ".join(f"{t.only_a} / {t.only_b}, p = {t.p_value:.3g}"
+                                                     for t in tests) + " |")  # fmt: skip
+    return "\n".join(lines) + "\n"
+
+
+def _finished(run: Path) -> list[dict[str, Any]]:
+    """The finished rounds' metrics of a run folder, in order (round 0 first)."""
+    rounds: list[dict[str, Any]] = []
+    while (done := run / f"round-{len(rounds):02d}" / "metrics.json").is_file():
+        rounds.append(json.loads(done.read_text()))
+    if not rounds:
+        raise ValueError(f"{run} is not an adversarial-training run folder with a finished round")
+    return rounds
+
+
+def _comparable_config(run: Path) -> dict[str, Any]:
+    """The run's config without its seed, and with only its own victim's fine-tuning settings."""
+    config = dict(yaml.safe_load((run / "config.yaml").read_text()))
+    config.pop("seed", None)
+    algo = inspect_sb3(run / "round-00" / "victim.zip")["algo"]
+    config["finetune"] = config.get("finetune", {}).get(algo)
+    return config
+
+
+def _records(run: Path, k: int, attack: str) -> list[EpisodeRecord]:
+    data = json.loads((run / f"round-{k:02d}" / "eval" / attack / "records.json").read_text())
+    return [EpisodeRecord.from_dict(r) for r in data]
 
 
 def _tensorboard(path: Path, rows: list[dict[str, Any]]) -> None:

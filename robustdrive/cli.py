@@ -283,10 +283,25 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
 
 
 def cmd_report(args: argparse.Namespace) -> int:
-    """Tables and figures of a benchmark run folder (finished cells; pending ones are marked)."""
+    """Tables and figures of a benchmark run folder (finished cells; pending ones are marked), or the
+    rounds of adversarial-training runs over their training seeds."""
     from robustdrive.experiments import write_report
 
-    paths = write_report(Path(args.run))
+    runs = [Path(r) for r in args.run]
+    if all((r / "summary.json").is_file() for r in runs):
+        from robustdrive import registry
+
+        table = registry.load(registry.PIPELINES, "adversarial-train").seeds_table(runs)
+        print(table, end="")
+        if args.out:
+            Path(args.out).write_text(table)
+            print(f"wrote {args.out}")
+        return 0
+    if len(runs) > 1:
+        other = next(r for r in runs if not (r / "summary.json").is_file())
+        raise ValueError(f"{other} is not an adversarial-training run folder (no summary.json); report "
+                         "takes one benchmark run folder or several adversarial-training ones")  # fmt: skip
+    paths = write_report(runs[0])
     print(paths[0].read_text())
     for path in paths:
         print(f"wrote {path}")
@@ -547,8 +562,15 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.set_defaults(func=cmd_benchmark)
 
-    p = sub.add_parser("report", help="tables (Markdown, CSV, JSON) and figures of a benchmark run folder")
-    p.add_argument("run", help="a benchmark run folder (holding grid.json)")
+    p = sub.add_parser(
+        "report", help="tables (Markdown, CSV, JSON) and figures of a benchmark run folder",
+        description="A benchmark run folder: its tables and figures, written into it. Adversarial-training "
+        "run folders of one victim and config (one per training seed): each round's median [min, max] "
+        "over the seeds and each seed's last round paired with its round 0.",
+    )  # fmt: skip
+    p.add_argument("run", nargs="+", help="a benchmark run folder (holding grid.json), or "
+                   "adversarial-training run folders (holding summary.json)")  # fmt: skip
+    p.add_argument("--out", help="adversarial-training runs: also write the Markdown table here")
     p.set_defaults(func=cmd_report)
 
     p = sub.add_parser(

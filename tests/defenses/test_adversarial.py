@@ -12,7 +12,7 @@ import pytest
 import torch
 from torch import nn
 
-from defenses.adversarial import LoopConfig, _hardening_env, adversarial_train, attacker_settings
+from defenses.adversarial import LoopConfig, _hardening_env, adversarial_train, attacker_settings, seeds_table
 from defenses.hardening import anchor_loss, batched_pgd, consistency_loss
 from robustdrive.cli import main
 
@@ -182,6 +182,65 @@ def test_two_rounds_checkpoint_and_an_interrupted_run_resumes_in_round_two(tmp_p
     assert (out / "rounds.png").is_file() and any((out / "tb").iterdir())
     # The hardened victim is a checkpoint like any other.
     assert main(["evaluate", "--victim", summary["hardened"], "--episodes", "1"]) == 0
+    assert "Round 2 against round 0" in seeds_table([out])  # the seeds report reads a real run
+
+
+def _fake_run(
+    folder: Path, seed: int, crashes: dict[int, dict[str, list[int]]], config: str = "x: 1"
+) -> Path:
+    """A finished run folder: per round, the colliding episodes (of 4) of each attack ("none": clean)."""
+    import shutil
+
+    from robustdrive.victims import checkpoint_path
+
+    for k, attacks in crashes.items():
+        here = folder / f"round-{k:02d}"
+        results = {}
+        for attack, crashed in attacks.items():
+            records = [{"seed": i, "episode_return": 0.0, "steps": 10, "collision": i in crashed,
+                        "success": i not in crashed, "mean_speed": 10.0, "collision_source": None,
+                        "sumo_seed": i} for i in range(4)]  # fmt: skip
+            (here / "eval" / attack).mkdir(parents=True)
+            (here / "eval" / attack / "records.json").write_text(json.dumps(records))
+            cr = len(crashed) / 4
+            results[attack] = {"metrics": {"CR": {"value": cr}}, "episodes": 4}
+        clean = len(attacks["none"]) / 4
+        worst = max((a for a in attacks if a != "none"), key=lambda a: results[a]["metrics"]["CR"]["value"])
+        metrics = {"round": k, "attacks": results, "worst_attack": worst,
+                   "clean": {"SR": {"value": 1 - clean}, "CR": {"value": clean}, "AS": {"value": 12.0}},
+                   "worst_attack_cr": results[worst]["metrics"]["CR"]}  # fmt: skip
+        (here / "metrics.json").write_text(json.dumps(metrics))
+    shutil.copy(checkpoint_path("zoo:ppo"), folder / "round-00" / "victim.zip")
+    (folder / "config.yaml").write_text(f"seed: {seed}\n{config}\n")
+    (folder / "summary.json").write_text("{}")
+    return folder
+
+
+def test_the_seeds_report_gives_each_rounds_median_and_range_and_each_seeds_paired_test(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    a = _fake_run(tmp_path / "a", 0, {0: {"none": [], "timed": [0, 1, 2]}, 1: {"none": [3], "timed": [0]}})
+    b = _fake_run(tmp_path / "b", 1, {0: {"none": [], "timed": [0, 1]}, 1: {"none": [], "timed": [0, 1]}})
+    c = _fake_run(tmp_path / "c", 2, {0: {"none": [1], "timed": [0, 1]}, 1: {"none": [], "timed": []}})
+    out = tmp_path / "seeds.md"
+    assert main(["report", str(a), str(b), str(c), "--out", str(out)]) == 0
+    table = out.read_text()
+    assert table == capsys.readouterr().out.split("wrote ")[0]
+    rounds, paired = table.split("against round 0")
+    rows = {line.split(" | ")[0]: line for line in rounds.splitlines() if line.startswith("| ")}
+    # round 1: clean SR 0.75 / 1 / 1, timed CR 0.25 / 0.5 / 0
+    assert rows["| 1"] == ("| 1 | 1.00 [0.75, 1.00] | 0.00 [0.00, 0.25] | 12.0 [12.0, 12.0] "
+                           "| 0.25 [0.00, 0.50] | 0.25 [0.00, 0.50] |")  # fmt: skip
+    assert "over 3 training seed(s) (0, 1, 2)" in table
+    seeds = {line.split(" | ")[0]: line for line in paired.splitlines() if line.startswith("| ")}
+    assert seeds["| 0"] == "| 0 | 1 / 0, p = 1 | 0 / 2, p = 0.5 |"  # episode 3 crashes clean; 1, 2 held
+    assert seeds["| 2"] == "| 2 | 0 / 1, p = 1 | 0 / 2, p = 0.5 |"
+    _fake_run(tmp_path / "d", 3, {0: {"none": [], "timed": []}}, config="x: 2")
+    errors = [([a, tmp_path / "d"], "differ in more than the seed"), ([a, a], "repeat a training seed"),
+              ([a, tmp_path], "not an adversarial-training run folder")]  # fmt: skip
+    for runs, message in errors:
+        assert main(["report", *map(str, runs)]) == 2
+        assert message in capsys.readouterr().err
 
 
 @pytest.mark.parametrize(
