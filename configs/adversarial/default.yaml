@@ -30,19 +30,20 @@ finetune:
     n_epochs: 5
     clip_range: 0.1
     ent_coef: 0.0
+  # bc_weight (SAC, TD3, FNI): TD3+BC's behaviour term with the starting policy's actions on the clean
+  # states seen, the anchor inside every actor update (FNI's own term; the loop adds it to SB3's SAC and
+  # TD3). FNI needs it: without it FNI's actor, led by a fresh critic, fell from clean SR 0.96 to 0.71 in
+  # one round. TD3 does not (zoo-hardened, 1.0: clean SR 0.89 as without, the rule's CR 0.17 vs 0.14).
   td3: &offpolicy
     learning_rate: 0.0001
     learning_starts: 256
     batch_size: 256
-    # TD3+BC's behaviour term with the starting policy's actions on the clean states seen: the anchor
-    # inside every actor update (FNI's own term; the loop adds it to SB3's SAC and TD3). Without it FNI's
-    # actor, led by a fresh critic, fell from clean SR 0.96 to 0.71 in one round.
-    bc_weight: 1.0
   sac: &entropy  # TD3 has no entropy term
     <<: *offpolicy
     ent_coef: 0.01
   fni:
     <<: *entropy
+    bc_weight: 1.0
     ensemble_size: 5
     model_lr: 0.001
     model_hidden: 128
