@@ -388,8 +388,9 @@ def _round(config: LoopConfig, out: Path, env: str, k: int, say: Say) -> dict[st
     attack_seconds = time.perf_counter() - t0
     hardened = here / "victim.zip"
     if not hardened.is_file():
-        say(f"round {k}: hardening against it ({config.victim_steps:,} victim steps, "
-            f"{config.attack_probability:.0%} of episodes attacked, eps {s.epsilon:g})")  # fmt: skip
+        against = ("with no attacker (every episode clean)" if s.attack == "none" else
+                   f"against it ({config.attack_probability:.0%} of episodes attacked)")  # fmt: skip
+        say(f"round {k}: hardening {against}, {config.victim_steps:,} victim steps, eps {s.epsilon:g}")
         (here / "victim").mkdir(parents=True, exist_ok=True)
         harden(config, full if full.is_file() else victim, out / "round-00" / "victim.zip", s, adversary,
                here / "victim", hardened, k)  # fmt: skip
