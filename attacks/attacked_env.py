@@ -17,7 +17,8 @@ For a victim that learns here (:mod:`defenses.hardening`), the wrapper also keep
 what its regulariser needs (:meth:`AttackedEnv.take_samples`): the clean state and lure of every
 perturbed step, and the clean state of every step. ``attack_probability`` < 1 leaves a share of the
 episodes unattacked (drawn per episode from the wrapper's seeded generator), so a learner meets clean
-and attacked episodes mixed.
+and attacked episodes mixed. ``show=False`` keeps the strikes (recorded, Γ spent) but returns the clean
+state: the regulariser gets the attacker's moments while the learner's own RL drives clean.
 """
 
 from __future__ import annotations
@@ -43,6 +44,7 @@ class AttackedEnv(gym.Wrapper[np.ndarray, np.ndarray, np.ndarray, np.ndarray]):
         config: AttackerConfig | None = None,
         attack_probability: float = 1.0,
         collect: bool = False,
+        show: bool = True,
     ) -> None:
         super().__init__(env)
         if not 0.0 <= attack_probability <= 1.0:
@@ -52,6 +54,7 @@ class AttackedEnv(gym.Wrapper[np.ndarray, np.ndarray, np.ndarray, np.ndarray]):
                                  env.action_space)  # fmt: skip
         self.attack_probability = attack_probability
         self.collect = collect
+        self.show = show
         self._rng = np.random.default_rng()
         self._attacking = True
         self._strikes: list[np.ndarray] = []
@@ -95,7 +98,8 @@ class AttackedEnv(gym.Wrapper[np.ndarray, np.ndarray, np.ndarray, np.ndarray]):
         if self.collect and attack and self.attacker.config.mode == "perturb":
             self._strikes.append(clean)
             self._lures.append(lure.copy())
-        return self.attacker.perturb(attack, lure)
+        seen = self.attacker.perturb(attack, lure)
+        return seen if self.show else clean
 
     def take_samples(self) -> dict[str, np.ndarray]:
         """The clean states and lures of the perturbed steps and the clean states of all steps since the

@@ -112,6 +112,10 @@ class LoopConfig:
     victim_steps: int = 16_384
     #: Share of the fine-tuning episodes the attacker perturbs (the rest are clean).
     attack_probability: float = 0.7
+    #: Whether the victim's own RL sees the attacked observations. False: the attacker still picks its
+    #: moments (and spends Γ) in those episodes, for the consistency term, but the victim drives on the
+    #: clean state, so it cannot learn caution from the attacks' crashes.
+    show_attacks: bool = True
     #: Steps at the start of fine-tuning in which the actor stays frozen for the algorithm's own updates
     #: while a fresh value function / fresh critics learn (a slim checkpoint has none).
     warmup_steps: int = 4_096
@@ -239,7 +243,9 @@ def attacker_settings(config: LoopConfig, victim: str, env: str, round_: int) ->
     return _settings(config, victim, env, values)
 
 
-def _hardening_env(s: AttackSettings, adversary: str | None, attack_probability: float) -> gym.Env[Any, Any]:
+def _hardening_env(
+    s: AttackSettings, adversary: str | None, attack_probability: float, show_attacks: bool = True
+) -> gym.Env[Any, Any]:
     """One fine-tuning env: the driving env with the frozen attacker in front of the victim."""
     worker_threads()
     attack = make_attack(s.attack)
@@ -247,7 +253,7 @@ def _hardening_env(s: AttackSettings, adversary: str | None, attack_probability:
     inner = make_adversary_env(s, attack, config)
     policy = attack.policy(s, inner, load_adversary(adversary, inner))
     return AttackedEnv(inner.env, inner.victim, policy, inner.generator, config, attack_probability,
-                       collect=True)  # fmt: skip
+                       collect=True, show=show_attacks)  # fmt: skip
 
 
 def harden(
@@ -261,7 +267,8 @@ def harden(
     torch.set_num_threads(1)
     t0 = time.perf_counter()
     algo = inspect_sb3(victim)["algo"]
-    make = partial(_hardening_env, s, str(adversary) if adversary else None, config.attack_probability)
+    make = partial(_hardening_env, s, str(adversary) if adversary else None, config.attack_probability,
+                   config.show_attacks)  # fmt: skip
     fns: list[Callable[[], gym.Env[Any, Any]]] = [make] * config.n_envs
     venv = VecMonitor(vectorise(fns))
     train_seed = seeds.HARDENING.at(1_000 * config.seed + round_)

@@ -118,12 +118,15 @@ def _config(**changes: Any) -> LoopConfig:
     return LoopConfig.from_dict(data)
 
 
-@pytest.mark.parametrize("probability", [1.0, 0.0])
-def test_the_training_victim_sees_perturbations_exactly_at_the_strikes(probability: float) -> None:
-    """What the fine-tuned victim is shown: s + δ at the timed attacker's steps only, never more than Γ."""
+@pytest.mark.parametrize(("probability", "show"), [(1.0, True), (0.0, True), (1.0, False)])
+def test_the_training_victim_sees_perturbations_exactly_at_the_strikes(
+    probability: float, show: bool
+) -> None:
+    """What the fine-tuned victim is shown: s + δ at the timed attacker's steps only, never more than Γ;
+    with ``show_attacks: false`` the clean state always, while the strikes are still recorded."""
     config = _config(adversary={"attack": "timed"}, budget=3)
     s = attacker_settings(config, "zoo:ppo", "robustdrive/LeftTurn-v2", 1)
-    env = _hardening_env(s, None, probability)
+    env = _hardening_env(s, None, probability, show)
     try:
         attacked_total = 0
         for seed in (0, 1, 2):
@@ -138,7 +141,8 @@ def test_the_training_victim_sees_perturbations_exactly_at_the_strikes(probabili
             clean = samples["visited"]
             assert len(clean) == len(shown) == len(record.trace)
             attacked = [t.attacked for t in record.trace]
-            assert [not np.array_equal(a, b) for a, b in zip(shown, clean, strict=True)] == attacked
+            changed = [not np.array_equal(a, b) for a, b in zip(shown, clean, strict=True)]
+            assert changed == (attacked if show else [False] * len(shown))
             assert sum(attacked) == len(samples["strikes"]) <= 3
             assert np.all(samples["lures"] == 1.0)  # timed lures full throttle
             attacked_total += sum(attacked)
