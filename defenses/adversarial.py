@@ -505,7 +505,7 @@ def seeds_table(runs: Sequence[Path]) -> str:
               ""]  # fmt: skip
     if last > 0:
         lines += [f"Round {last} against round 0, each seed on the same episodes (broken only after / only "
-                  "before, McNemar p):", "", "| seed | " + " | ".join(["none", *names]) + " |",
+                  "before, McNemar p):", "", "| seed | " + " | ".join(["clean", *names]) + " |",
                   "|---" * (len(names) + 2) + "|"]  # fmt: skip
         for run, seed in zip(runs, seeds, strict=True):
             tests = [paired_test(_records(run, last, a), _records(run, 0, a)) for a in ["none", *names]]

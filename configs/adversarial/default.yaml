@@ -16,6 +16,9 @@ warm_start: true
 victim_steps: 16384
 # 70% of the fine-tuning episodes are attacked, 30% clean.
 attack_probability: 0.7
+# Whether the victim's own RL sees the attacked observations; false: the attacker only marks its moments
+# (and spends its budget) for the consistency term, and the victim drives on the clean state.
+show_attacks: true
 # A slim checkpoint has no value function / critics: the actor waits this long for them (round 1 only;
 # later rounds continue from the full model). The regulariser works on the actor meanwhile.
 warmup_steps: 4096
