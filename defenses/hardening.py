@@ -216,8 +216,11 @@ class Regulariser(BaseCallback):
             return
         obs = torch.as_tensor(self._visited)
         with torch.no_grad():
-            actions = torch.clamp(self.reference.action_tensor(obs), *self.act_bounds)
-        self._behaviour.set_demonstrations(self._visited, self.model.policy.scale_action(actions.numpy()))
+            actions = torch.clamp(self.reference.action_tensor(obs), *self.act_bounds).numpy()
+        low, high = self.act_bounds
+        if not (bool(torch.all(low == -1.0)) and bool(torch.all(high == 1.0))):
+            actions = self.model.policy.scale_action(actions)  # SB3's actors act in [-1, 1]
+        self._behaviour.set_demonstrations(self._visited, actions)
         self.demonstrations = len(self._visited)
 
     def _collect(self) -> None:

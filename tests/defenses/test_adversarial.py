@@ -100,8 +100,11 @@ def test_the_behaviour_term_gets_the_starting_policy_on_the_clean_states_seen() 
     regulariser._demonstrate()
     ((obs, actions),) = given
     np.testing.assert_array_equal(obs, visited)
-    np.testing.assert_allclose(actions, np.clip(3.0 * visited[:, :1], -1.0, 1.0) / 2, rtol=1e-6)
+    np.testing.assert_array_equal(actions, np.clip(3.0 * visited[:, :1], -1.0, 1.0))  # already the actor's
     assert regulariser.demonstrations == 50
+    regulariser.act_bounds = (torch.full((1,), -2.0), torch.full((1,), 2.0))  # rescaled into [-1, 1]
+    regulariser._demonstrate()
+    np.testing.assert_allclose(given[-1][1], np.clip(3.0 * visited[:, :1], -2.0, 2.0) / 2, rtol=1e-6)
 
 
 def _config(**changes: Any) -> LoopConfig:
