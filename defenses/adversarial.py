@@ -476,8 +476,9 @@ def seeds_table(runs: Sequence[Path]) -> str:
     if not runs:
         raise ValueError("give at least one adversarial-training run folder")
     rounds = [_finished(run) for run in runs]
-    configs = [_comparable_config(run) for run in runs]
-    seeds = [int(yaml.safe_load((run / "config.yaml").read_text())["seed"]) for run in runs]
+    raw = [dict(yaml.safe_load((run / "config.yaml").read_text())) for run in runs]
+    seeds = [int(c["seed"]) for c in raw]
+    configs = [_comparable_config(run, c) for run, c in zip(runs, raw, strict=True)]
     if len(set(seeds)) < len(seeds):
         raise ValueError(f"the runs repeat a training seed ({seeds}): give each seed's run once")
     for run, config in zip(runs[1:], configs[1:], strict=True):
@@ -524,10 +525,9 @@ def _finished(run: Path) -> list[dict[str, Any]]:
     return rounds
 
 
-def _comparable_config(run: Path) -> dict[str, Any]:
+def _comparable_config(run: Path, config: dict[str, Any]) -> dict[str, Any]:
     """The run's config without its seed, and with only its own victim's fine-tuning settings."""
-    config = dict(yaml.safe_load((run / "config.yaml").read_text()))
-    config.pop("seed", None)
+    config = {k: v for k, v in config.items() if k != "seed"}
     algo = inspect_sb3(run / "round-00" / "victim.zip")["algo"]
     config["finetune"] = config.get("finetune", {}).get(algo)
     return config
