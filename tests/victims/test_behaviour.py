@@ -7,10 +7,10 @@ from typing import Any
 import numpy as np
 import pytest
 import torch
+from danger_env import DangerEnv
 from stable_baselines3 import SAC, TD3
 
 from robustdrive.victims.behaviour import BehaviourTerm, sample_demonstrations
-from tests.victims.test_fni import DangerEnv
 
 
 def _model(algo: type[SAC] | type[TD3], **changes: Any) -> SAC | TD3:
