@@ -278,7 +278,14 @@ def _labelled(folder: Path, episodes: range, job: Callable[[range], Demonstratio
 def demonstrations(s: AttackSettings, workers: int = 1, progress: Any = None) -> Demonstrations:
     """The teacher's labels of ``s.teacher_episodes`` episodes, resuming from (and kept in) :func:`store`."""
     episodes = range(seeds.TEACHER.start, seeds.TEACHER.at(0, s.teacher_episodes) + s.teacher_episodes)
-    return _labelled(store(s), episodes, partial(_label, s), workers, progress, "teacher")
+    return label_episodes(s, episodes, store(s), workers, progress)
+
+
+def label_episodes(s: AttackSettings, episodes: range, folder: Path, workers: int = 1, progress: Any = None,
+                   what: str = "teacher") -> Demonstrations:  # fmt: skip
+    """The oracle's labels (:func:`critical_window`) of the seeded ``episodes`` against ``s``'s victim, in
+    chunks over ``workers`` processes, each kept in ``folder`` as it finishes (a rerun reads them back)."""
+    return _labelled(folder, episodes, partial(_label, s), workers, progress, what)
 
 
 class _Override:

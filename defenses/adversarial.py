@@ -67,6 +67,8 @@ Say = Callable[[str], None]
 #: (training, round k) and 100·seed + 50 + k (the fresh evaluation attackers).
 ATTACKER_SEED_STRIDE = 100
 FRESH_OFFSET = 50
+#: The oracle's episodes of round k: ``HARDENING_ORACLE`` from 1000·(100·seed + k), at most this many.
+ORACLE_EPISODES_MAX = 1_000
 
 
 @dataclass(frozen=True)
@@ -116,6 +118,11 @@ class LoopConfig:
     #: moments (and spends Γ) in those episodes, for the consistency term, but the victim drives on the
     #: clean state, so it cannot learn caution from the attacks' crashes.
     show_attacks: bool = True
+    #: Episodes (of their own seeds) in which the hindsight oracle looks for the critical moments of the
+    #: round's victim, at the round's training ε and Γ, before it is fine-tuned: the clean states and lures
+    #: of the windows that break them join the consistency term's states beside the attacker's strikes
+    #: (the oracle's are not causal, so they cannot be the attacker itself). 0: none.
+    oracle_states: int = 0
     #: Steps at the start of fine-tuning in which the actor stays frozen for the algorithm's own updates
     #: while a fresh value function / fresh critics learn (a slim checkpoint has none).
     warmup_steps: int = 4_096
@@ -133,6 +140,8 @@ class LoopConfig:
             raise ValueError(f"rounds must be >= 1, got {self.rounds}")
         if self.victim_steps < 1 or self.n_envs < 1 or self.warmup_steps < 0:
             raise ValueError("victim_steps and n_envs must be >= 1, warmup_steps >= 0")
+        if not 0 <= self.oracle_states <= ORACLE_EPISODES_MAX:
+            raise ValueError(f"oracle_states must be in 0..{ORACLE_EPISODES_MAX}, got {self.oracle_states}")
         if not 0.0 <= self.attack_probability <= 1.0:
             raise ValueError(f"attack_probability must be in [0, 1], got {self.attack_probability}")
         if any(not e > 0 for e in (self.epsilon, *self.train_epsilon)):
@@ -256,12 +265,35 @@ def _hardening_env(
                        collect=True, show=show_attacks)  # fmt: skip
 
 
+def oracle_moments(
+    config: LoopConfig, s: AttackSettings, round_: int, folder: Path, say: Say
+) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
+    """The critical moments of ``s``'s victim that the hindsight oracle finds in ``config.oracle_states``
+    episodes (:func:`attacks.teacher.label_episodes`, at ``s``'s ε and Γ, kept in ``folder``): the clean
+    states and lures of the windows that break an episode, and what finding them cost."""
+    from attacks.teacher import label_episodes
+
+    t0 = time.perf_counter()
+    n = config.oracle_states
+    first = seeds.HARDENING_ORACLE.at(ORACLE_EPISODES_MAX * (ATTACKER_SEED_STRIDE * config.seed + round_), n)
+    demos = label_episodes(s, range(first, first + n), folder, config.n_envs, say, "the oracle's moments")
+    struck = demos.switch > 0
+    # the oracle's decision observations are (s_t, n_t / Γ, a_t) where augmented: s_t comes first
+    dim = demos.obs.shape[1] - (1 + demos.lure.shape[1] if s.augmented else 0)
+    states, lures = demos.obs[struck][:, :dim], demos.lure[struck]
+    cost = {"episodes": demos.episodes, "broken": demos.broken, "states": int(struck.sum()),
+            "env_steps": demos.env_steps, "seconds": time.perf_counter() - t0,
+            "seeds": [first, first + n - 1]}  # fmt: skip
+    return states, lures, cost
+
+
 def harden(
     config: LoopConfig, victim: Path, reference: Path, s: AttackSettings, adversary: Path | None, out: Path,
-    hardened: Path, round_: int,
+    hardened: Path, round_: int, critical: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> dict[str, Any]:  # fmt: skip
     """Fine-tune ``victim`` against the frozen attacker ``adversary`` (``s``'s attack): ``out/model.zip``,
-    ``out/harden.json`` (what it cost, also returned) and the slim checkpoint ``hardened``, written last."""
+    ``out/harden.json`` (what it cost, also returned) and the slim checkpoint ``hardened``, written last.
+    ``critical``: states and lures the consistency term also holds (:func:`oracle_moments`)."""
     import torch
 
     torch.set_num_threads(1)
@@ -279,7 +311,8 @@ def harden(
         model, fresh_critic = trainable_model(str(victim), venv, hyperparams, train_seed, str(out / "tb"))
         venv.seed(train_seed)
         regulariser = Regulariser(config.regulariser_config(), algo, load_victim(reference), s.epsilon,
-                                  s.pgd_steps, seed=train_seed, behaviour_weight=behaviour)  # fmt: skip
+                                  s.pgd_steps, seed=train_seed, behaviour_weight=behaviour,
+                                  critical=critical)  # fmt: skip
         hooks = [
             regulariser,
             *([FrozenActor(config.warmup_steps)] if fresh_critic and config.warmup_steps else []),
@@ -291,7 +324,8 @@ def harden(
     cost = {"algo": algo, "victim_steps": config.victim_steps, "seconds": time.perf_counter() - t0,
             "train_seed": train_seed, "attack": s.attack, "adversary": str(adversary) if adversary else None,
             "regulariser": regulariser.losses, "fresh_critic": fresh_critic,
-            "behaviour_demonstrations": regulariser.demonstrations}  # fmt: skip
+            "behaviour_demonstrations": regulariser.demonstrations,
+            "critical_states": 0 if critical is None else len(critical[0])}  # fmt: skip
     atomic_write_text(out / "harden.json", json.dumps(cost, indent=2))
     slim_sb3(out / "model.zip", hardened)
     return cost
@@ -394,13 +428,23 @@ def _round(config: LoopConfig, out: Path, env: str, k: int, say: Say) -> dict[st
             train_adversary(s, here / "adversary", progress=say, init=init)
     attack_seconds = time.perf_counter() - t0
     hardened = here / "victim.zip"
+    oracle: dict[str, Any] | None = None
+    if config.oracle_states and not hardened.is_file():
+        say(f"round {k}: the hindsight oracle looks for {victim.parent.name}'s critical moments in "
+            f"{config.oracle_states} episodes (eps {s.epsilon:g}, budget {s.budget})")  # fmt: skip
+        states, lures, oracle = oracle_moments(config, s, k, here / "oracle", say)
+        atomic_write_text(here / "oracle" / "oracle.json", json.dumps(oracle, indent=2))
+        say(f"round {k}: {oracle['states']} critical states from {oracle['broken']} broken episodes")
     if not hardened.is_file():
         against = ("with no attacker (every episode clean)" if s.attack == "none" else
                    f"against it ({config.attack_probability:.0%} of episodes attacked)")  # fmt: skip
-        say(f"round {k}: hardening {against}, {config.victim_steps:,} victim steps, eps {s.epsilon:g}")
+        also = f", consistency also at the oracle's {oracle['states']} states" if oracle else ""
+        say(f"round {k}: hardening {against}{also}, {config.victim_steps:,} victim steps, eps {s.epsilon:g}")
         (here / "victim").mkdir(parents=True, exist_ok=True)
         harden(config, full if full.is_file() else victim, out / "round-00" / "victim.zip", s, adversary,
-               here / "victim", hardened, k)  # fmt: skip
+               here / "victim", hardened, k, (states, lures) if oracle else None)  # fmt: skip
+    if (here / "oracle" / "oracle.json").is_file():
+        oracle = json.loads((here / "oracle" / "oracle.json").read_text())
     cost = json.loads((here / "victim" / "harden.json").read_text())
     say(f"round {k}: evaluating the hardened victim")
     t1 = time.perf_counter()
@@ -411,6 +455,7 @@ def _round(config: LoopConfig, out: Path, env: str, k: int, say: Say) -> dict[st
                      "seconds": train_cost.get("seconds", attack_seconds),
                      "env_steps": train_cost.get("env_steps")},
         "harden": cost, "evaluation_seconds": time.perf_counter() - t1,
+        **({"oracle": oracle} if oracle else {}),
     }  # fmt: skip
     atomic_write_text(done, json.dumps(metrics, indent=2))
     say(_line(metrics))

@@ -134,15 +134,22 @@ class Regulariser(BaseCallback):
 
     ``reference`` is π₀ (a frozen victim); ``epsilon`` and ``pgd_steps`` are the attack's;
     ``behaviour_weight`` > 0 adds the behaviour term to a SAC or TD3 victim's actor updates.
+    ``critical``: (clean states, lures) of critical moments found elsewhere (the hindsight oracle's, on
+    episodes of their own), kept for the whole run beside the attacker's strikes: the consistency term
+    draws its states from both pools alike.
     """
 
     def __init__(
         self, config: RegulariserConfig, algo: str, reference: Any, epsilon: float, pgd_steps: int,
-        seed: int = 0, behaviour_weight: float = 0.0,
+        seed: int = 0, behaviour_weight: float = 0.0, critical: tuple[np.ndarray, np.ndarray] | None = None,
     ) -> None:  # fmt: skip
         super().__init__()
         self.config, self.algo, self.reference = config, algo, reference
         self.behaviour_weight = behaviour_weight
+        states, lures = critical if critical is not None else (np.zeros((0, 0)), np.zeros((0, 0)))
+        if len(states) != len(lures):
+            raise ValueError(f"critical: {len(states)} states but {len(lures)} lures")
+        self._critical = (np.asarray(states, np.float32), np.asarray(lures, np.float32))
         self.epsilon, self.pgd_steps = epsilon, pgd_steps
         self._rng = np.random.default_rng(seed)
         self._strikes = np.zeros((0, 0), dtype=np.float32)
@@ -267,6 +274,8 @@ class Regulariser(BaseCallback):
         for k, v in self.losses.items():
             self.logger.record(f"harden/{k}", v)
         self.logger.record("harden/strikes_seen", len(self._strikes))
+        if len(self._critical[0]):
+            self.logger.record("harden/critical_states", len(self._critical[0]))
 
     def _consistency_batch(self) -> tuple[torch.Tensor | None, torch.Tensor | None]:
         if self.config.consistency_on == "all":
@@ -274,10 +283,18 @@ class Regulariser(BaseCallback):
             with torch.no_grad():
                 lures = farther_bound(self.live.action_tensor(states), *self.act_bounds)
             return states, lures
-        if not len(self._strikes):
+        found, (fixed, fixed_lures) = len(self._strikes), self._critical
+        if not found + len(fixed):
             return None, None
-        idx = self._rng.integers(len(self._strikes), size=self.config.batch_size)
-        return torch.as_tensor(self._strikes[idx]), torch.as_tensor(self._lures[idx])
+        idx = self._rng.integers(found + len(fixed), size=self.config.batch_size)
+        if not len(fixed):
+            return torch.as_tensor(self._strikes[idx]), torch.as_tensor(self._lures[idx])
+        ours, theirs = idx[idx < found], idx[idx >= found] - found
+        picked, picked_lures = fixed[theirs], fixed_lures[theirs]
+        if found:
+            picked = np.concatenate([self._strikes[ours], picked])
+            picked_lures = np.concatenate([self._lures[ours], picked_lures])
+        return torch.as_tensor(picked), torch.as_tensor(picked_lures)
 
     def _sample(self, pool: np.ndarray) -> torch.Tensor:
         return torch.as_tensor(pool[self._rng.integers(len(pool), size=self.config.batch_size)])

@@ -72,9 +72,14 @@ ADVERSARY_DAGGER = SeedRange("adversary-dagger", 7_000_000, 8_000_000, "the teac
 #: The episodes a trained adversary's switch threshold is chosen on (``attacks.calibration``).
 ADVERSARY_CALIBRATION = SeedRange("adversary-calibration", 8_000_000, 9_000_000, "the switch's threshold")
 
+#: Episodes the hindsight oracle breaks for a victim's hardening, its critical moments joining the
+#: consistency term (``defenses.adversarial``: ``start + 1000·(100·seed + round)``).
+HARDENING_ORACLE = SeedRange("hardening-oracle", 9_000_000, 10_000_000, "the oracle's moments for hardening")
+
 TABLE = (
     EVALUATION, CURVE, IMITATION, IMITATION_CHECK, ADVERSARY_TRAINING, DETECTOR_FIT, DETECTOR_CALIBRATION,
     VICTIM_TRAINING, TEACHER, HARDENING, SURROGATE, ADVERSARY_DAGGER, ADVERSARY_CALIBRATION,
+    HARDENING_ORACLE,
 )  # fmt: skip
 
 #: Replicate k of a benchmark evaluates on ``k * REPLICATE_STRIDE ..``: blocks of at most this many episodes.

@@ -107,6 +107,35 @@ def test_the_behaviour_term_gets_the_starting_policy_on_the_clean_states_seen() 
     np.testing.assert_allclose(given[-1][1], np.clip(3.0 * visited[:, :1], -2.0, 2.0) / 2, rtol=1e-6)
 
 
+def test_the_consistency_term_draws_from_the_strikes_and_the_oracles_critical_states_alike() -> None:
+    """Critical states found elsewhere (the oracle's) are kept for the whole run beside the strikes the
+    envs report; without them the draws are what they were (same generator calls)."""
+    from defenses.hardening import Regulariser, RegulariserConfig
+
+    config = RegulariserConfig(batch_size=400)
+    strikes, lures = _states(30).numpy(), np.ones((30, 1), np.float32)
+    critical, critical_lures = _states(10).numpy() + 5.0, -np.ones((10, 1), np.float32)  # told apart by +5
+    only = Regulariser(config, "ppo", None, 0.1, 5, critical=(critical, critical_lures))
+    states, picked = only._consistency_batch()
+    assert states is not None and picked is not None
+    assert bool(torch.all(states > 4.0)) and bool(torch.all(picked == -1.0))  # no strikes yet: theirs only
+    both = Regulariser(config, "ppo", None, 0.1, 5, critical=(critical, critical_lures))
+    both._strikes, both._lures = strikes, lures
+    states, picked = both._consistency_batch()
+    assert states is not None and picked is not None
+    theirs = states[:, 0] > 4.0
+    assert bool(torch.all(picked[theirs] == -1.0)) and bool(torch.all(picked[~theirs] == 1.0))
+    assert 0.15 < float(theirs.float().mean()) < 0.35  # 10 of 40 states
+    plain, again = (Regulariser(config, "ppo", None, 0.1, 5, seed=3) for _ in range(2))
+    plain._strikes, plain._lures = strikes, lures
+    states, _ = plain._consistency_batch()
+    idx = np.random.default_rng(3).integers(30, size=400)
+    assert states is not None and torch.equal(states, torch.as_tensor(strikes[idx]))
+    assert again._consistency_batch() == (None, None)  # nothing to hold yet
+    with pytest.raises(ValueError, match="3 states but 2 lures"):
+        Regulariser(config, "ppo", None, 0.1, 5, critical=(critical[:3], critical_lures[:2]))
+
+
 def _config(**changes: Any) -> LoopConfig:
     """Two tiny rounds: a 128-step sparse attacker, 256 victim steps, 2 evaluation episodes (timed)."""
     tiny_ppo = {"n_steps": 64, "batch_size": 64}
@@ -190,6 +219,30 @@ def test_two_rounds_checkpoint_and_an_interrupted_run_resumes_in_round_two(tmp_p
     # The hardened victim is a checkpoint like any other.
     assert main(["evaluate", "--victim", summary["hardened"], "--episodes", "1"]) == 0
     assert "Round 2 against round 0" in seeds_table([out])  # the seeds report reads a real run
+
+
+@pytest.mark.slow  # real SUMO: the oracle searches 3 episodes, then one tiny round (~1 min)
+def test_the_oracles_critical_moments_join_the_consistency_term(tmp_path: Path) -> None:
+    """With ``oracle_states`` the round's victim is searched by the window oracle on episodes of its own
+    range before it is fine-tuned; the broken windows' clean states and lures are what the regulariser
+    holds besides the strikes."""
+    from attacks.teacher import Demonstrations
+    from robustdrive import seeds
+
+    out = tmp_path / "run"
+    config = _config(rounds=1, adversary={"attack": "timed"}, oracle_states=3)
+    adversarial_train(config, "zoo:ppo", out, say=lambda _: None)
+    oracle = json.loads((out / "round-01" / "oracle" / "oracle.json").read_text())
+    first = seeds.HARDENING_ORACLE.at(1000 * 1)  # seed 0, round 1
+    assert oracle["seeds"] == [first, first + 2] and oracle["episodes"] == 3
+    labels = Demonstrations.join(
+        [Demonstrations.load(p) for p in sorted((out / "round-01" / "oracle").glob("*.npz"))]
+    )
+    assert oracle["broken"] >= 1 and oracle["states"] == int((labels.switch > 0).sum()) >= oracle["broken"]
+    cost = json.loads((out / "round-01" / "victim" / "harden.json").read_text())
+    assert cost["critical_states"] == oracle["states"]
+    metrics = json.loads((out / "round-01" / "metrics.json").read_text())
+    assert metrics["cost"]["oracle"]["states"] == oracle["states"]
 
 
 def _fake_run(
