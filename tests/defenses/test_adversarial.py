@@ -388,6 +388,13 @@ def test_a_setting_the_algorithm_does_not_take_is_a_one_line_error_before_anythi
         load_loop_config(path)
 
 
+@pytest.mark.parametrize("episodes", [-1, 1001])
+def test_oracle_states_outside_its_seed_block_is_refused(episodes: int) -> None:
+    """Round k's oracle episodes are a block of 1000 seeds of their own: more would reach the next's."""
+    with pytest.raises(ValueError, match=r"oracle_states must be in 0..1000"):
+        LoopConfig(oracle_states=episodes)
+
+
 def test_every_packaged_config_loads_with_settings_its_algorithms_take() -> None:
     from robustdrive.configs import packaged
 
