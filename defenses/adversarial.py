@@ -376,12 +376,8 @@ def adversarial_train(
     start = checkpoint_path(victim)
     if inspect_sb3(start)["algo"] not in ALGOS:
         raise ValueError(f"{victim} is not a PPO/SAC/TD3/FNI checkpoint")
-    settings = dataclasses.asdict(config)
-    # a run without a curriculum keeps the settings file it had before the key existed (so it resumes)
-    settings["train_epsilon"] = list(config.train_epsilon)
-    if not config.train_epsilon:
-        del settings["train_epsilon"]
-    open_run(out, {"victim": victim, "env": env, **settings}, command)
+    settings = {**dataclasses.asdict(config), "train_epsilon": list(config.train_epsilon)}
+    open_run(out, {"victim": victim, "env": env, **_without_later_defaults(settings)}, command)
     v0 = out / "round-00" / "victim.zip"
     if not v0.is_file():
         v0.parent.mkdir(parents=True, exist_ok=True)
@@ -392,6 +388,16 @@ def adversarial_train(
         rounds.append(_round(config, out, env, k, say))
         _write_summary(out, victim, rounds)
     return json.loads((out / "summary.json").read_text())
+
+
+#: Settings added after runs of the loop existed, with their defaults: left out of a run's settings file
+#: where they have them, so that a run made before a key existed still resumes, and compares with runs
+#: made after it in the seeds report.
+ADDED_LATER: dict[str, Any] = {"train_epsilon": [], "show_attacks": True, "oracle_states": 0}
+
+
+def _without_later_defaults(settings: dict[str, Any]) -> dict[str, Any]:
+    return {k: v for k, v in settings.items() if k not in ADDED_LATER or v != ADDED_LATER[k]}
 
 
 def _round_zero(config: LoopConfig, v0: Path, env: str, out: Path, say: Say) -> dict[str, Any]:
@@ -572,7 +578,7 @@ def _finished(run: Path) -> list[dict[str, Any]]:
 
 def _comparable_config(run: Path, config: dict[str, Any]) -> dict[str, Any]:
     """The run's config without its seed, and with only its own victim's fine-tuning settings."""
-    config = {k: v for k, v in config.items() if k != "seed"}
+    config = {k: v for k, v in _without_later_defaults(config).items() if k != "seed"}
     algo = inspect_sb3(run / "round-00" / "victim.zip")["algo"]
     config["finetune"] = config.get("finetune", {}).get(algo)
     return config

@@ -295,6 +295,10 @@ def test_the_seeds_report_gives_each_rounds_median_and_range_and_each_seeds_pair
     seeds = {line.split(" | ")[0]: line for line in paired.splitlines() if line.startswith("| ")}
     assert seeds["| 0"] == "| 0 | 1 / 0, p = 1 | 0 / 2, p = 0.5 |"  # episode 3 crashes clean; 1, 2 held
     assert seeds["| 2"] == "| 2 | 0 / 1, p = 1 | 0 / 2, p = 0.5 |"
+    # a run written before show_attacks and oracle_states existed compares with one that has their defaults
+    later = _fake_run(tmp_path / "e", 4, {0: {"none": [], "timed": []}}, config="x: 1\nshow_attacks: true\n"
+                      "oracle_states: 0")  # fmt: skip
+    assert "over 2 training seed(s) (0, 4)" in seeds_table([a, later])
     _fake_run(tmp_path / "d", 3, {0: {"none": [], "timed": []}}, config="x: 2")
     errors = [([a, tmp_path / "d"], "differ in more than the seed"), ([a, a], "repeat a training seed"),
               ([a, tmp_path], "not an adversarial-training run folder")]  # fmt: skip
