@@ -434,23 +434,26 @@ def _round(config: LoopConfig, out: Path, env: str, k: int, say: Say) -> dict[st
             train_adversary(s, here / "adversary", progress=say, init=init)
     attack_seconds = time.perf_counter() - t0
     hardened = here / "victim.zip"
+    oracle_file = here / "oracle" / "oracle.json"
     oracle: dict[str, Any] | None = None
-    if config.oracle_states and not hardened.is_file():
-        say(f"round {k}: the hindsight oracle looks for {victim.parent.name}'s critical moments in "
-            f"{config.oracle_states} episodes (eps {s.epsilon:g}, budget {s.budget})")  # fmt: skip
-        states, lures, oracle = oracle_moments(config, s, k, here / "oracle", say)
-        atomic_write_text(here / "oracle" / "oracle.json", json.dumps(oracle, indent=2))
-        say(f"round {k}: {oracle['states']} critical states from {oracle['broken']} broken episodes")
     if not hardened.is_file():
+        critical = None
+        if config.oracle_states:
+            say(f"round {k}: the hindsight oracle looks for {victim.parent.name}'s critical moments in "
+                f"{config.oracle_states} episodes (eps {s.epsilon:g}, budget {s.budget})")  # fmt: skip
+            states, lures, oracle = oracle_moments(config, s, k, here / "oracle", say)
+            critical = (states, lures)
+            atomic_write_text(oracle_file, json.dumps(oracle, indent=2))
+            say(f"round {k}: {oracle['states']} critical states from {oracle['broken']} broken episodes")
         against = ("with no attacker (every episode clean)" if s.attack == "none" else
                    f"against it ({config.attack_probability:.0%} of episodes attacked)")  # fmt: skip
         also = f", consistency also at the oracle's {oracle['states']} states" if oracle else ""
         say(f"round {k}: hardening {against}{also}, {config.victim_steps:,} victim steps, eps {s.epsilon:g}")
         (here / "victim").mkdir(parents=True, exist_ok=True)
         harden(config, full if full.is_file() else victim, out / "round-00" / "victim.zip", s, adversary,
-               here / "victim", hardened, k, (states, lures) if oracle else None)  # fmt: skip
-    if (here / "oracle" / "oracle.json").is_file():
-        oracle = json.loads((here / "oracle" / "oracle.json").read_text())
+               here / "victim", hardened, k, critical)  # fmt: skip
+    elif oracle_file.is_file():
+        oracle = json.loads(oracle_file.read_text())
     cost = json.loads((here / "victim" / "harden.json").read_text())
     say(f"round {k}: evaluating the hardened victim")
     t1 = time.perf_counter()
