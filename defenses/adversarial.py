@@ -377,7 +377,11 @@ def adversarial_train(
     if inspect_sb3(start)["algo"] not in ALGOS:
         raise ValueError(f"{victim} is not a PPO/SAC/TD3/FNI checkpoint")
     settings = {**dataclasses.asdict(config), "train_epsilon": list(config.train_epsilon)}
-    open_run(out, {"victim": victim, "env": env, **_without_later_defaults(settings)}, command)
+    finished = len(_finished(out)) - 1 if (out / "round-00" / "metrics.json").is_file() else 0
+    if finished > config.rounds:  # fewer rounds than a run has would rewrite its summary without the rest
+        raise ValueError(f"{out} has {finished} finished rounds; pass --rounds {finished} or more")
+    config_file = {"victim": victim, "env": env, **_without_later_defaults(settings)}
+    open_run(out, config_file, command, extendable=("rounds",))  # a finished run goes on with more rounds
     v0 = out / "round-00" / "victim.zip"
     if not v0.is_file():
         v0.parent.mkdir(parents=True, exist_ok=True)
@@ -580,8 +584,9 @@ def _finished(run: Path) -> list[dict[str, Any]]:
 
 
 def _comparable_config(run: Path, config: dict[str, Any]) -> dict[str, Any]:
-    """The run's config without its seed, and with only its own victim's fine-tuning settings."""
-    config = {k: v for k, v in _without_later_defaults(config).items() if k != "seed"}
+    """The run's config without its seed and rounds (the report compares the rounds all runs have), and with
+    only its own victim's fine-tuning settings."""
+    config = {k: v for k, v in _without_later_defaults(config).items() if k not in ("seed", "rounds")}
     algo = inspect_sb3(run / "round-00" / "victim.zip")["algo"]
     config["finetune"] = config.get("finetune", {}).get(algo)
     return config

@@ -351,7 +351,8 @@ def cmd_adversarial_train(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else Path("runs/adversarial") / f"{name}__s{config.seed}"
     train_eps = ", ".join(f"{e:g}" for e in config.train_epsilon)
     curriculum = f" (training eps {train_eps})" if train_eps else ""
-    print(f"adversarial training of {args.victim} ({env}): {config.rounds} rounds, {config.pg} eps "
+    rounds = f"{config.rounds} round{'s' * (config.rounds != 1)}"
+    print(f"adversarial training of {args.victim} ({env}): {rounds}, {config.pg} eps "
           f"{config.epsilon:g}{curriculum} budget {config.budget}, run folder {out} "
           "(rerun the same command to resume)")  # fmt: skip
     try:

@@ -69,19 +69,21 @@ def open_run(
     *,
     config_name: str = CONFIG,
     identity: Iterable[str] | None = None,
+    extendable: Iterable[str] = (),
 ) -> Path:
     """Create or reopen the run folder ``out`` for ``config``; returns it.
 
     A folder whose settings file differs from ``config`` (in the ``identity`` keys only, if given: a
-    benchmark rerun may add replicates) holds another run and is refused with a one-line error. The
-    settings are (re)written, the command line is appended to ``command.txt`` (one line a run of it) and
-    ``meta.json`` is written by the first run.
+    benchmark rerun may add replicates; never in the ``extendable`` ones: a loop rerun may add rounds)
+    holds another run and is refused with a one-line error. The settings are (re)written, the command line
+    is appended to ``command.txt`` (one line a run of it) and ``meta.json`` is written by the first run.
     """
     out.mkdir(parents=True, exist_ok=True)
     path = out / config_name
     if path.is_file():
         previous = yaml.safe_load(path.read_text()) or {}
         keys = list(identity) if identity is not None else sorted(set(previous) | set(config))
+        keys = [k for k in keys if k not in set(extendable)]
         differ = [f"{k}: {previous.get(k)!r} there, {config.get(k)!r} here" for k in keys
                   if previous.get(k) != config.get(k)]  # fmt: skip
         if differ:

@@ -194,8 +194,10 @@ def _digests(folder: Path) -> dict[str, str]:
 
 @pytest.mark.slow  # real SUMO: two tiny rounds, interrupted in round 2, then resumed (~2 min)
 def test_two_rounds_checkpoint_and_an_interrupted_run_resumes_in_round_two(tmp_path: Path) -> None:
+    """A run of one round goes on with a second; interrupted there, the rerun resumes in round 2."""
     out = tmp_path / "run"
     config = _config()
+    adversarial_train(_config(rounds=1), "zoo:ppo", out, say=lambda _: None)
 
     def stop_in_round_two(line: str) -> None:
         if line.startswith("round 2: hardening"):
@@ -296,8 +298,9 @@ def test_the_seeds_report_gives_each_rounds_median_and_range_and_each_seeds_pair
     assert seeds["| 0"] == "| 0 | 1 / 0, p = 1 | 0 / 2, p = 0.5 |"  # episode 3 crashes clean; 1, 2 held
     assert seeds["| 2"] == "| 2 | 0 / 1, p = 1 | 0 / 2, p = 0.5 |"
     # a run written before show_attacks and oracle_states existed compares with one that has their defaults
+    # (and one that goes on to more rounds: the report compares the rounds all runs have)
     later = _fake_run(tmp_path / "e", 4, {0: {"none": [], "timed": []}}, config="x: 1\nshow_attacks: true\n"
-                      "oracle_states: 0")  # fmt: skip
+                      "oracle_states: 0\nrounds: 3")  # fmt: skip
     assert "over 2 training seed(s) (0, 4)" in seeds_table([a, later])
     _fake_run(tmp_path / "d", 3, {0: {"none": [], "timed": []}}, config="x: 2")
     errors = [([a, tmp_path / "d"], "differ in more than the seed"), ([a, a], "repeat a training seed"),
@@ -322,6 +325,17 @@ def test_cli_bad_inputs_are_one_line_errors(
     assert not (tmp_path / "run").exists()  # nothing is written before the inputs are checked
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("robustdrive: error:") and message in err[0]
+
+
+def test_a_run_goes_on_with_more_rounds_but_is_not_cut_to_fewer(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    run = _fake_run(tmp_path / "run", 0, {k: {"none": [], "timed": []} for k in (0, 1, 2)})
+    before = (run / "config.yaml").read_text()
+    assert main(["adversarial-train", "--victim", "zoo:ppo", "--rounds", "1", "--out", str(run)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "has 2 finished rounds; pass --rounds 2 or more" in err[0]
+    assert (run / "config.yaml").read_text() == before  # the run is left as it was
 
 
 def test_an_oracle_as_the_loops_attacker_is_refused_before_anything_runs(
