@@ -373,8 +373,9 @@ def machine() -> dict[str, str]:
             return "not installed"
 
     return {"nproc": str(len(os.sched_getaffinity(0))), "cpu": model, "python": platform.python_version(),
-            "sumo": ver("eclipse-sumo"), "gymnasium": ver("gymnasium"), "highway-env": ver("highway-env"),
-            "numpy": ver("numpy"), "platform": platform.platform()}  # fmt: skip
+            "sumo": ver("eclipse-sumo"), "libsumo": ver("libsumo"), "gymnasium": ver("gymnasium"),
+            "highway-env": ver("highway-env"), "numpy": ver("numpy"),
+            "platform": platform.platform()}  # fmt: skip
 
 
 def fmt_rate(x: float) -> str:
@@ -421,8 +422,9 @@ def main(argv: list[str] | None = None) -> int:
 
     info = machine()
     print(f"machine: {info['nproc']} cores, {info['cpu']} ({info['platform']})")
-    print(f"versions: python {info['python']}, SUMO {info['sumo']}, gymnasium {info['gymnasium']}, "
-          f"highway-env {info['highway-env']}, numpy {info['numpy']}")  # fmt: skip
+    print(f"versions: python {info['python']}, SUMO {info['sumo']} (libsumo {info['libsumo']}), "
+          f"gymnasium {info['gymnasium']}, highway-env {info['highway-env']}, "
+          f"numpy {info['numpy']}")  # fmt: skip
     load0 = os.getloadavg()
     busy = busy_share()
     print(f"at start: load average {load0[0]:.2f} {load0[1]:.2f} {load0[2]:.2f}; "
