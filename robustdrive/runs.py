@@ -82,9 +82,8 @@ def open_run(
     path = out / config_name
     if path.is_file():
         previous = yaml.safe_load(path.read_text()) or {}
-        keys = list(identity) if identity is not None else sorted(set(previous) | set(config))
-        keys = [k for k in keys if k not in set(extendable)]
-        differ = [f"{k}: {previous.get(k)!r} there, {config.get(k)!r} here" for k in keys
+        compared = (set(identity) if identity is not None else set(previous) | set(config)) - set(extendable)
+        differ = [f"{k}: {previous.get(k)!r} there, {config.get(k)!r} here" for k in sorted(compared)
                   if previous.get(k) != config.get(k)]  # fmt: skip
         if differ:
             raise ValueError(

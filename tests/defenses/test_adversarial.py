@@ -327,9 +327,10 @@ def test_cli_bad_inputs_are_one_line_errors(
     assert len(err) == 1 and err[0].startswith("robustdrive: error:") and message in err[0]
 
 
-def test_a_run_goes_on_with_more_rounds_but_is_not_cut_to_fewer(
+def test_a_run_is_not_cut_to_fewer_rounds_than_it_has_finished(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
+    """(Going on with more rounds is the slow resume test's first step.)"""
     run = _fake_run(tmp_path / "run", 0, {k: {"none": [], "timed": []} for k in (0, 1, 2)})
     before = (run / "config.yaml").read_text()
     assert main(["adversarial-train", "--victim", "zoo:ppo", "--rounds", "1", "--out", str(run)]) == 2
