@@ -100,12 +100,14 @@ def worker_threads() -> None:
 
 
 def load_adversary(path: str | None, env: AdversaryEnv) -> Any:
-    """A trained adversary (loaded safely, like a victim) whose spaces must match this AdversaryEnv's."""
+    """A trained adversary (loaded safely, like a victim: a PPO policy, or the ``trees`` learner's arrays)
+    whose spaces must match this AdversaryEnv's."""
     if path is None:
         return None
+    from attacks.trees import TreeAdversary, is_tree_adversary
     from robustdrive.victims import load_victim
 
-    adversary = load_victim(path)
+    adversary = TreeAdversary.load(path) if is_tree_adversary(path) else load_victim(path)
     for what, theirs, ours in (("observation", adversary.observation_space, env.observation_space),
                                ("action", adversary.action_space, env.action_space)):  # fmt: skip
         if theirs.shape != ours.shape:
@@ -117,7 +119,10 @@ def load_adversary(path: str | None, env: AdversaryEnv) -> Any:
 
 
 def weights_digest(model: Any) -> str:
-    """16 hex digits of an SB3 model's policy weights: names what was labelled or measured on this very
-    policy, so an interrupted run that retrains the same one resumes it, and one that does not starts over."""
+    """16 hex digits of an SB3 model's policy weights (or a tree adversary's trees): names what was labelled
+    or measured on this very policy, so an interrupted run that retrains the same one resumes it, and one
+    that does not starts over."""
+    if hasattr(model, "digest"):  # attacks.trees.TreeAdversary
+        return str(model.digest())
     weights = b"".join(v.detach().cpu().numpy().tobytes() for v in model.policy.state_dict().values())
     return hashlib.sha256(weights).hexdigest()[:16]

@@ -47,22 +47,19 @@ def calibrate_switch(
     Each offset's adversary and episode records are kept in ``folder/<digest of the trained
     policy>/offset<b>/``, so an interrupted calibration resumes.
     """
-    import torch
-
     n = s.calibrate_episodes
     first = seeds.ADVERSARY_CALIBRATION.at(0, n)
     check = dataclasses.replace(s, eval_seed=first, episodes=n, budget_test=None)
     here = folder / weights_digest(model)
-    bias = model.policy.action_net.bias
-    trained = float(bias[0].detach())
+    offsets, get_bias, set_bias = _switch(model)
+    trained = get_bias()
     tried: dict[float, dict[str, float]] = {}
     steps = 0
-    for offset in OFFSETS:
+    for offset in offsets:
         out = here / f"offset{offset:+.1f}"
         path = out / "adversary.zip"
         if not path.is_file():
-            with torch.no_grad():
-                bias[0] = trained + offset
+            set_bias(trained + offset)
             out.mkdir(parents=True, exist_ok=True)
             atomic_write(path, model.save)
         records = evaluate(check, path, out, s.n_envs)
@@ -75,10 +72,31 @@ def calibrate_switch(
             m = tried[offset]
             progress(f"switch offset {offset:+.1f}: CR {m['CR']:.2f}, ANA {m['ANA']:.2f}, AE {m['AE']:.3f} "
                      f"on {n} calibration episodes")  # fmt: skip
-    best = max(OFFSETS, key=lambda b: tried[b]["AE"])  # the first of equals: the nearest 0
-    with torch.no_grad():
-        bias[0] = trained + best
+    best = max(offsets, key=lambda b: tried[b]["AE"])  # the first of equals: the nearest 0
+    set_bias(trained + best)
     if progress:
         progress(f"switch threshold: offset {best:+.1f} kept")
     return {"episodes": n, "offset": best, "tried": {f"{b:+.1f}": m for b, m in tried.items()},
             "env_steps": steps}  # fmt: skip
+
+
+def _switch(model: Any) -> tuple[Sequence[float], Callable[[], float], Callable[[float], None]]:
+    """The offsets to try and the switch's bias (get, set): a PPO policy's action mean, in the switch's
+    units, or a tree adversary's logit offset (:data:`attacks.trees.CALIBRATION_OFFSETS`)."""
+    from attacks.trees import CALIBRATION_OFFSETS, TreeAdversary
+
+    if isinstance(model, TreeAdversary):
+
+        def set_trees(b: float) -> None:
+            model.bias = b
+
+        return CALIBRATION_OFFSETS, lambda: float(model.bias), set_trees
+    import torch
+
+    bias = model.policy.action_net.bias
+
+    def set_ppo(b: float) -> None:
+        with torch.no_grad():
+            bias[0] = b
+
+    return OFFSETS, lambda: float(bias[0].detach()), set_ppo

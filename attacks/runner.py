@@ -21,9 +21,10 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import gymnasium as gym
+import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecEnv, VecMonitor
 
@@ -33,6 +34,7 @@ from attacks.methods import Attack
 from attacks.policies import DecisionPolicy
 from robustdrive import seeds
 from robustdrive.attack_settings import AttackSettings
+from robustdrive.envs.scenario import load_scenario
 from robustdrive.envs.subproc import vectorise
 from robustdrive.evaluation import EpisodeRecord, PairedTest, attack_metrics, paired_test
 from robustdrive.evaluation.metrics import intervention_metrics, query_metrics
@@ -108,6 +110,13 @@ def train_adversary(
 
     torch.set_num_threads(1)
     out.mkdir(parents=True, exist_ok=True)
+    if s.learner == "trees":
+        if init is not None:
+            raise ValueError(
+                "--learner trees does not warm-start from an earlier adversary; train it afresh "
+                "(adversarial training: warm_start: false)"
+            )
+        return _train_trees(s, out, progress)
     t0 = time.perf_counter()
     demos = teacher.demonstrations(s, s.n_envs, progress) if s.teacher and init is None else None
     env = training_envs(s, out / "monitor.csv")
@@ -156,6 +165,50 @@ def train_adversary(
         )
     finally:
         env.close()
+    return _finish_training(s, model, cost, out, t0, progress)
+
+
+def _train_trees(s: AttackSettings, out: Path, progress: Callable[[str], None] | None) -> Path:
+    """The ``trees`` learner: boosted trees on the teacher's labels, refitted on each DAgger round's."""
+    from attacks import teacher
+    from attacks.trees import TreeAdversary
+
+    t0 = time.perf_counter()
+    demos = teacher.demonstrations(s, s.n_envs, progress)
+    env = _training_env(s)  # only for its spaces
+    spaces = cast(gym.spaces.Box, env.observation_space), cast(gym.spaces.Box, env.action_space)
+    state_dim = int(np.prod(env.env.observation_space.shape or ()))  # the driving env's: s_t leads
+    env.close()
+    v_max = load_scenario(s.scenario).ego_max_speed
+    seed = seeds.ADVERSARY_TRAINING.at(s.seed)
+
+    def fit(d: teacher.Demonstrations) -> TreeAdversary:
+        return TreeAdversary.fit(d.obs, d.switch, d.lure, *spaces, state_dim, v_max, seed)
+
+    model = fit(demos)
+    cost: dict[str, Any] = {"learner": "trees", "timesteps": 0, **teacher.summary(demos)}
+    if progress:
+        progress(
+            f"fitted trees to the oracle's {cost['teacher_attacks']} attacks in {demos.episodes} episodes"
+        )
+    for r in range(s.dagger_rounds if s.dagger_episodes else 0):
+        relabelled = teacher.dagger(s, model, out / "dagger", r, progress)
+        demos = teacher.Demonstrations.join([demos, relabelled])
+        cost["dagger_env_steps"] = cost.get("dagger_env_steps", 0) + relabelled.env_steps
+        cost[f"dagger_round{r + 1}"] = {"episodes": relabelled.episodes, "broken": relabelled.broken,
+                                        "decisions": len(relabelled.obs),
+                                        "attacks": int((relabelled.switch > 0).sum())}  # fmt: skip
+        model = fit(demos)
+        if progress:
+            progress(f"DAgger round {r + 1}: the trees broke {relabelled.broken}/{relabelled.episodes}; "
+                     f"refitted on {len(demos.obs)} decisions")  # fmt: skip
+    cost["env_steps"] = cost.get("teacher_env_steps", 0) + cost.get("dagger_env_steps", 0)
+    return _finish_training(s, model, cost, out, t0, progress)
+
+
+def _finish_training(s: AttackSettings, model: Any, cost: dict[str, Any], out: Path, t0: float,
+                     progress: Callable[[str], None] | None) -> Path:  # fmt: skip
+    """Calibrate the switch (``s.calibrate_episodes``), then save the adversary and ``train.json``."""
     if s.calibrate_episodes:
         from attacks.calibration import calibrate_switch
 

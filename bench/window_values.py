@@ -21,7 +21,7 @@ If the in-sample figure reaches the ceiling and the held-out one stays at the ru
 are in the observation of the episodes seen but do not generalise to new ones at this data size.
 
 Two checks of whether more data would help: ``--learner gbt`` fits gradient-boosted trees per option
-(scikit-learn, ``pip install -e ".[bench]"``) on (s_t, a_t) plus the ego's time to the conflict area and
+(scikit-learn) on (s_t, a_t) plus the ego's time to the conflict area and
 each shown oncoming car's arrival-time gap to it (extended observations), and ``--curve`` prints the
 held-out first-window CR of that learner trained on 25 … 150 episodes (four held-out blocks of 50). And
 the neighbour agreement: for each decision the nearest decision of *another* episode (L∞ on (s_t, a_t)),
@@ -125,21 +125,15 @@ def value_net(x: np.ndarray, y: np.ndarray, seed: int, epochs: int, hidden: int,
 
 
 def gap_features(x: np.ndarray) -> np.ndarray:
-    """(s_t, a_t) and, for the extended observations, the ego's time to the conflict area and each shown
-    car's arrival-time gap to it (s): the physics a crash under a lure turns on, made explicit for trees."""
-    from robustdrive.envs import observation as ob
+    """(s_t, a_t) and, for the extended observations, the physics a crash under a lure turns on
+    (:func:`attacks.trees.physics_features`: the ego's time to the conflict area, each shown car's
+    arrival-time gap to it), made explicit for trees."""
+    from attacks.trees import physics_features, shown_cars
     from robustdrive.envs.scenario import ScenarioConfig
 
-    cars = (x.shape[1] - 1 - ob.EXTENDED - 1) // 2  # after the conflict distance, before a_t
-    if cars < 1:
-        return x
-    speed = x[:, 0] * ScenarioConfig().ego_max_speed  # feature 0 is v / v_max
-    ego = np.clip(x[:, ob.EXTENDED] * ob.SENSOR_RANGE / np.maximum(speed, 0.5), -20.0, 40.0)
-    arrival = x[:, ob.EXTENDED + 2 : ob.EXTENDED + 2 + 2 * cars : 2] * ob.TTA_RANGE
-    gap = arrival - ego[:, None]
-    ahead = np.where(gap > 0, gap, 99.0).min(1)
-    behind = np.where(gap < 0, gap, -99.0).max(1)
-    return np.column_stack([x, speed, ego, gap, np.abs(gap), np.abs(gap).min(1), ahead, behind])
+    state = x[:, :-1]  # a_t last
+    v_max = ScenarioConfig().ego_max_speed
+    return np.column_stack([x, physics_features(state, shown_cars(state.shape[1]), v_max)])
 
 
 def boosted_trees(x: np.ndarray, y: np.ndarray, seed: int) -> Any:

@@ -35,6 +35,8 @@ def key_value(pair: str) -> tuple[str, Any]:
 TEACHER_EPISODES = 200
 #: DAgger's labellers (``--dagger-labels``; :data:`attacks.teacher.LABELLERS`).
 DAGGER_LABELS = ("window", "playout")
+#: The adversary's models (:attr:`AttackSettings.learner`).
+LEARNERS = ("ppo", "trees")
 
 
 @dataclass(frozen=True)
@@ -77,9 +79,10 @@ class AttackSettings:
     recipe: str = field(
         default="paper",
         metadata=_flag("adversary training recipe: strong (the CLI's default), teacher (strong + the oracle "
-                       "as teacher, DAgger and the switch's calibration; with --pg pgd --pgd-restarts 8) "
-                       "or paper (as published); the training flags given override it", default="strong",
-                       choices=("strong", "teacher", "paper")),
+                       "as teacher, DAgger and the switch's calibration; with --pg pgd --pgd-restarts 8), "
+                       "trees (the teacher's labels fitted by boosted trees instead of PPO) or paper (as "
+                       "published); the training flags given override it", default="strong",
+                       choices=("strong", "teacher", "trees", "paper")),
     )  # fmt: skip
     #: Adversary training steps (the paper: 12,000, SB3 PPO defaults).
     timesteps: int = field(
@@ -161,6 +164,14 @@ class AttackSettings:
         default=0,
         metadata=_flag("after training, set the switch's threshold for the best AE on N episodes", type=int),
     )
+    #: What the adversary's decisions are: ``ppo``, the paper's PPO policy (an MLP; cloned from the teacher,
+    #: then RL); ``trees``, gradient-boosted trees fitted on the teacher's (and DAgger's) labels, no RL
+    #: (:mod:`attacks.trees`: they tell the critical moments apart where the MLP does not).
+    learner: str = field(
+        default="ppo",
+        metadata=_flag("the adversary's model: ppo (the paper's) or trees (boosted trees on the teacher's "
+                       "labels; needs --teacher)", choices=LEARNERS),
+    )  # fmt: skip
     #: Initial mean of the switch p_t (0: the paper's PPO init, attacking half the steps at first). Below 0
     #: early exploration attacks rarely, so the budget is not spent before the critical moments are seen.
     switch_bias: float = field(
@@ -255,6 +266,11 @@ class AttackSettings:
             raise ValueError(f"unknown --recipe {self.recipe!r}; choose one of {sorted(RECIPES)}")
         if self.epsilon < 0:
             raise ValueError(f"--epsilon must be >= 0, got {self.epsilon}")
+        if self.learner == "trees" and not self.teacher:
+            raise ValueError(
+                "--learner trees learns from the oracle's labels; add --teacher hindsight "
+                "(or take --recipe trees)"
+            )
         if self.pgd_restarts < 1:
             raise ValueError(f"--pgd-restarts must be >= 1, got {self.pgd_restarts}")
         if self.queries is not None and self.queries < 1:
@@ -304,6 +320,8 @@ class AttackSettings:
             del out["n_envs"]
         if out["recipe"] == "paper":
             del out["recipe"]
+        if out["learner"] == "ppo":
+            del out["learner"]
         if out["teacher"] is None:
             del out["teacher"]
         if out["teacher_episodes"] == TEACHER_EPISODES:
@@ -341,22 +359,26 @@ class AttackSettings:
 #: that drive well (docs/attacks.md, "The strong recipe", has the measurements behind each choice).
 #: ``teacher``: the strong recipe after the hindsight oracle's demonstrations and one round of DAgger, its
 #: switch calibrated (docs/attacks.md, "DAgger"); meant for PGD with 8 restarts, whose oracle teaches.
+#: ``trees``: the teacher's labels fitted by boosted trees as the adversary's model, its switch calibrated;
+#: no DAgger (``--dagger-episodes N`` adds it) and no RL (docs/attacks.md, "Trees").
 _STRONG: dict[str, Any] = {
     "timesteps": 24_000,
     "counterfactual": True,
     "switch_bias": -1.0,
     "hyperparams": {"n_steps": 256},
 }
+_TEACHER: dict[str, Any] = {**_STRONG, "teacher": "hindsight", "teacher_episodes": 400,
+                            "dagger_episodes": 100, "calibrate_episodes": 300}  # fmt: skip
 RECIPES: dict[str, dict[str, Any]] = {
     "paper": {},
     "strong": _STRONG,
-    "teacher": {**_STRONG, "teacher": "hindsight", "teacher_episodes": 400, "dagger_episodes": 100,
-                "calibrate_episodes": 300},
-}  # fmt: skip
+    "teacher": _TEACHER,
+    "trees": {**_TEACHER, "learner": "trees", "timesteps": 0, "dagger_episodes": 0},
+}
 #: The fields a recipe may set: their flags stay ``None`` unless given, so that the recipe fills them.
 RECIPE_FIELDS = ("timesteps", "clip", "playout", "counterfactual", "switch_bias", "hyperparams", "teacher",
                  "teacher_episodes", "clone_balance", "dagger_episodes", "dagger_rounds",
-                 "dagger_labels", "calibrate_episodes")  # fmt: skip
+                 "dagger_labels", "calibrate_episodes", "learner")  # fmt: skip
 
 
 def _default(f: dataclasses.Field[Any]) -> Any:

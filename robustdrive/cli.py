@@ -240,10 +240,13 @@ def cmd_attack(args: argparse.Namespace) -> int:
     adversary = _adversary(args)
     out = Path(args.out) if args.out else pipeline.default_folder(settings)
     learns = registry.load(registry.ATTACKS, settings.attack).learns
+    trees = settings.learner == "trees"
+    how = (f"boosted trees on {settings.teacher_episodes} oracle-labelled episodes" if trees
+           else f"{settings.timesteps:,} adversary steps")  # fmt: skip
     print(
         f"{settings.attack} attack on {args.victim} ({settings.env}, {settings.scenario}): "
         f"PG {settings.pg} eps {settings.epsilon:g}, budget {settings.budget} (test {settings.gamma_test})"
-        + (f", {settings.recipe} recipe ({settings.timesteps:,} adversary steps)" if learns else "")
+        + (f", {settings.recipe} recipe ({how})" if learns else "")
     )
     with tqdm(total=settings.episodes, desc="evaluation", unit="ep", disable=None, delay=1) as bar:
         outcome = pipeline.run_attack(

@@ -19,12 +19,13 @@ OTHER = {
     "hindsight_lengths": (1, 3), "detector": "d.npz", "teacher": "hindsight", "teacher_episodes": 7,
     "defenses": ("repair", "smooth:k=2"), "alarm_penalty": 0.5, "surrogate": "s.pt", "queries": 50,
     "through_defense": True, "dagger_episodes": 5, "dagger_rounds": 2, "dagger_labels": "playout",
-    "clone_balance": 0.5, "calibrate_episodes": 20, "teacher_redraws": 4,
+    "clone_balance": 0.5, "calibrate_episodes": 20, "teacher_redraws": 4, "learner": "trees",
 }  # fmt: skip
 #: Fields that need another to mean anything (DAgger relabels the teacher's clone).
 NEEDS = {
     "dagger_episodes": {"teacher": "hindsight"},
     "teacher_redraws": {"teacher": "hindsight", "pg": "pgd"},
+    "learner": {"teacher": "hindsight"},
 }
 
 
@@ -56,6 +57,7 @@ def test_fields_added_later_are_left_out_at_the_value_earlier_runs_had() -> None
         "clone_balance",
         "calibrate_episodes",
         "teacher_redraws",
+        "learner",
     } & set(plain)
     assert AttackSettings(n_envs=2).to_dict()["n_envs"] == 2
 
