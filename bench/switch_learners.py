@@ -41,8 +41,10 @@ def mlp(members: int = 1) -> Learner:
         nets = []
         for m in range(members):
             torch.manual_seed(seed * 100 + m)
-            net = torch.nn.Sequential(torch.nn.Linear(x.shape[1], 64), torch.nn.Tanh(), torch.nn.Linear(64, 64),
-                                      torch.nn.Tanh(), torch.nn.Linear(64, 1))  # fmt: skip
+            net = torch.nn.Sequential(
+                torch.nn.Linear(x.shape[1], 64), torch.nn.Tanh(), torch.nn.Linear(64, 64), torch.nn.Tanh(),
+                torch.nn.Linear(64, 1),
+            )  # fmt: skip
             opt = torch.optim.Adam(net.parameters(), lr=1e-3)
             steps = 4000  # attacks.teacher.CLONE_STEPS
             schedule = torch.optim.lr_scheduler.CosineAnnealingLR(opt, steps)
