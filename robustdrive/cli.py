@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
 import sys
 import time
 from collections.abc import Sequence
@@ -660,6 +661,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     from robustdrive.envs.sumo import SumoError
 
     args = build_parser().parse_args(argv)
+    # A kill (a scheduler's timeout, `kill PID`) is an interrupt like Ctrl-C: without this, Python dies at
+    # once and the worker pools' processes run on, orphaned, through their queued chunks.
+    previous = signal.signal(signal.SIGTERM, _interrupt)
     try:
         return int(args.func(args))
     except (SumoError, ValueError, FileNotFoundError) as exc:
@@ -668,6 +672,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("robustdrive: interrupted; finished results are kept and a rerun resumes", file=sys.stderr)
         return 130
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _interrupt(signum: int, frame: Any) -> None:
+    raise KeyboardInterrupt
 
 
 if __name__ == "__main__":

@@ -127,3 +127,22 @@ def test_attack_and_detect_take_every_attack_flag_with_one_meaning() -> None:
         assert bare == AttackSettings.from_dict(
             {"recipe": "strong", "victim": "zoo:ppo", "env": "robustdrive/LeftTurn-v2", "n_envs": 2}
         )
+
+
+def test_a_killed_run_stops_like_an_interrupted_one_and_keeps_its_chunks(tmp_path: Path) -> None:
+    """SIGTERM (a scheduler's timeout) ends the run as Ctrl-C does: one line, exit 130 (the pool's workers
+    stop with it: tests/evaluation/test_parallel.py)."""
+    import signal
+    import time
+
+    out = tmp_path / "run"
+    cmd = [sys.executable, "-m", "robustdrive.cli", "attack", "--victim", "zoo:ppo-paper", "--attack", "timed",
+           "--episodes", "400", "--workers", "2", "--compare", "--out", str(out)]  # fmt: skip
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 120
+    while not list((out / "records").glob("*.json")) and time.time() < deadline:  # a chunk finished
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130 and "interrupted" in err and "Traceback" not in err
+    assert list((out / "records").glob("*.json"))  # what was finished is kept

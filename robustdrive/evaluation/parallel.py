@@ -66,7 +66,12 @@ def map_parallel(
         for fut in as_completed(futures):
             on_result(futures[fut], fut.result())
     except BaseException:
-        pool.shutdown(wait=False, cancel_futures=True)  # an interrupt must not wait for queued items
+        # An interrupt waits neither for the queued items nor for those in flight (a rerun redoes them):
+        # left running, the workers would go on after this process has gone.
+        processes = list(getattr(pool, "_processes", {}).values())
+        pool.shutdown(wait=False, cancel_futures=True)
+        for process in processes:
+            process.terminate()
         raise
     pool.shutdown()
 
