@@ -136,8 +136,8 @@ def test_a_killed_run_stops_like_an_interrupted_one_and_keeps_its_chunks(tmp_pat
     import time
 
     out = tmp_path / "run"
-    cmd = [sys.executable, "-m", "robustdrive.cli", "attack", "--victim", "zoo:ppo-paper", "--attack", "timed",
-           "--episodes", "400", "--workers", "2", "--compare", "--out", str(out)]  # fmt: skip
+    cmd = [sys.executable, "-m", "robustdrive.cli", "attack", "--victim", "zoo:ppo-paper", "--attack",
+           "timed", "--episodes", "400", "--workers", "2", "--compare", "--out", str(out)]  # fmt: skip
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.time() + 120
     while not list((out / "records").glob("*.json")) and time.time() < deadline:  # a chunk finished

@@ -24,7 +24,7 @@ def _alive(pid: int) -> bool:
         os.kill(pid, 0)
     except ProcessLookupError:
         return False
-    return not Path(f"/proc/{pid}/stat").read_text().split()[2] == "Z"  # a zombie has exited
+    return Path(f"/proc/{pid}/stat").read_text().split()[2] != "Z"  # a zombie has exited
 
 
 def test_an_interrupt_stops_the_workers_in_flight(tmp_path: Path) -> None:
