@@ -33,9 +33,10 @@ from robustdrive.envs import observation as ob
 #: The marker member of a tree adversary's zip, with its layout (and what tells it from an SB3 zip).
 MARKER = "tree_adversary.json"
 #: Boosting settings: small trees, shrunk, on 80% subsamples (Friedman's stochastic gradient boosting:
-#: regularises, and makes the adversary's training seed matter). 400 rounds: held-out AP on the `zoo:ppo`
-#: store rose 0.65 → 0.68 → 0.70 → 0.71 with 100 / 200 / 400 / 800 (docs/attacks.md, "Trees").
-TREE_SETTINGS: dict[str, Any] = {"n_estimators": 400, "learning_rate": 0.05, "max_leaf_nodes": 7,
+#: regularises, and makes the adversary's training seed matter). 100 rounds: 400 ranked the teacher's own
+#: held-out decisions better (AP 0.70 against 0.65) but broke fewer of the calibration episodes (0.51
+#: against 0.54 on `zoo:ppo`; docs/attacks.md, "Boosted trees").
+TREE_SETTINGS: dict[str, Any] = {"n_estimators": 100, "learning_rate": 0.05, "max_leaf_nodes": 7,
                                  "subsample": 0.8}  # fmt: skip
 #: The switch's bias offsets the calibration tries (logit units): 0 attacks wherever an attack is likelier
 #: than its (class-balanced) base rate; −3 only where its odds are e³ ≈ 20 times that.
