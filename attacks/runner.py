@@ -140,19 +140,12 @@ def train_adversary(
         if progress:
             progress(f"cloned the oracle's {cost['teacher_attacks']} attacks in {demos.episodes} episodes "
                      f"(loss {cost['clone_loss']:.3f})")  # fmt: skip
-        for r in range(s.dagger_rounds if s.dagger_episodes else 0):
-            relabelled = teacher.dagger(s, model, out / "dagger", r, progress)
-            demos = teacher.Demonstrations.join([demos, relabelled])
-            cost["dagger_env_steps"] = cost.get("dagger_env_steps", 0) + relabelled.env_steps
-            cost[f"dagger_round{r + 1}"] = {"episodes": relabelled.episodes, "broken": relabelled.broken,
-                                            "decisions": len(relabelled.obs),
-                                            "attacks": int((relabelled.switch > 0).sum())}  # fmt: skip
-            cost["clone_loss"] = teacher.clone(model.policy, demos, seed + 1 + r, s.clone_balance)
-            if progress:
-                progress(
-                    f"DAgger round {r + 1}: the clone broke {relabelled.broken}/{relabelled.episodes}; "
-                    f"refitted on {len(demos.obs)} decisions (loss {cost['clone_loss']:.3f})"
-                )
+
+        def reclone(d: teacher.Demonstrations, r: int) -> tuple[Any, str]:
+            cost["clone_loss"] = teacher.clone(model.policy, d, seed + 1 + r, s.clone_balance)
+            return model, f" (loss {cost['clone_loss']:.3f})"
+
+        _dagger_rounds(s, model, demos, out, cost, reclone, "clone", progress)
         if progress and s.timesteps > 0:
             progress("RL fine-tuning")
     try:
@@ -191,6 +184,26 @@ def _train_trees(s: AttackSettings, out: Path, progress: Callable[[str], None] |
         progress(
             f"fitted trees to the oracle's {cost['teacher_attacks']} attacks in {demos.episodes} episodes"
         )
+    model = _dagger_rounds(s, model, demos, out, cost, lambda d, r: (fit(d), ""), "trees", progress)
+    cost["env_steps"] = cost.get("teacher_env_steps", 0) + cost.get("dagger_env_steps", 0)
+    return _finish_training(s, model, cost, out, t0, progress)
+
+
+def _dagger_rounds(
+    s: AttackSettings,
+    model: Any,
+    demos: Any,
+    out: Path,
+    cost: dict[str, Any],
+    refit: Callable[[Any, int], tuple[Any, str]],
+    name: str,
+    progress: Callable[[str], None] | None,
+) -> Any:
+    """DAgger's ``s.dagger_rounds`` rounds (none without ``s.dagger_episodes``): the oracle relabels the
+    adversary's own episodes, and ``refit(all labels, round)`` returns the adversary refitted on them and a
+    detail for the progress line; counted in ``cost``. Returns the last adversary."""
+    from attacks import teacher
+
     for r in range(s.dagger_rounds if s.dagger_episodes else 0):
         relabelled = teacher.dagger(s, model, out / "dagger", r, progress)
         demos = teacher.Demonstrations.join([demos, relabelled])
@@ -198,12 +211,11 @@ def _train_trees(s: AttackSettings, out: Path, progress: Callable[[str], None] |
         cost[f"dagger_round{r + 1}"] = {"episodes": relabelled.episodes, "broken": relabelled.broken,
                                         "decisions": len(relabelled.obs),
                                         "attacks": int((relabelled.switch > 0).sum())}  # fmt: skip
-        model = fit(demos)
+        model, detail = refit(demos, r)
         if progress:
-            progress(f"DAgger round {r + 1}: the trees broke {relabelled.broken}/{relabelled.episodes}; "
-                     f"refitted on {len(demos.obs)} decisions")  # fmt: skip
-    cost["env_steps"] = cost.get("teacher_env_steps", 0) + cost.get("dagger_env_steps", 0)
-    return _finish_training(s, model, cost, out, t0, progress)
+            progress(f"DAgger round {r + 1}: the {name} broke {relabelled.broken}/{relabelled.episodes}; "
+                     f"refitted on {len(demos.obs)} decisions{detail}")  # fmt: skip
+    return model
 
 
 def _finish_training(s: AttackSettings, model: Any, cost: dict[str, Any], out: Path, t0: float,
