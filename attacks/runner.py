@@ -430,6 +430,14 @@ def _has_switch(attack: Attack, s: AttackSettings) -> bool:
     return bool(attack.learns and not attack.eval_config(s).always_attack)
 
 
+def without_idle_calibration(s: AttackSettings) -> AttackSettings:
+    """``s`` without its recipe's calibration where the attack has no learned switch to calibrate (the
+    rules run as themselves beside a calibrated adversary, and under a calibrating default recipe)."""
+    if s.calibrate_episodes and not _has_switch(make_attack(s.attack), s):
+        return dataclasses.replace(s, calibrate_episodes=0)
+    return s
+
+
 @dataclass(frozen=True)
 class Comparison:
     """Another attack run on the same seeded episodes, and the paired test of this attack against it."""
@@ -451,9 +459,7 @@ def compare_attacks(
     and test this run's collisions (``records``) against each, episode by episode."""
     results = []
     for name in names:
-        other = dataclasses.replace(s, attack=name)
-        if not _has_switch(make_attack(name), other):  # a recipe's calibration is for switches alone
-            other = dataclasses.replace(other, calibrate_episodes=0)
+        other = without_idle_calibration(dataclasses.replace(s, attack=name))
         if progress:
             progress(f"comparing with {name} on the same {s.episodes} episodes")
         outcome = run_attack(other, out / "compare" / name, workers=workers, progress=progress)

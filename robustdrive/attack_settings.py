@@ -78,10 +78,11 @@ class AttackSettings:
     #: any of them given explicitly overrides it. The dataclass's own defaults are the paper's recipe.
     recipe: str = field(
         default="paper",
-        metadata=_flag("adversary training recipe: strong (the CLI's default), teacher (strong + the oracle "
-                       "as teacher, DAgger and the switch's calibration; with --pg pgd --pgd-restarts 8), "
-                       "trees (the teacher's labels fitted by boosted trees instead of PPO) or paper (as "
-                       "published); the training flags given override it", default="strong",
+        metadata=_flag("adversary training recipe: trees (the CLI's default: the hindsight oracle's labels "
+                       "and one DAgger round fitted by boosted trees, the switch calibrated; meant for --pg "
+                       "pgd --pgd-restarts 8), teacher (the same labels cloned into PPO, then RL), strong "
+                       "(PPO with counterfactual credit, no teacher) or paper (as published); the training "
+                       "flags given override it", default="trees",
                        choices=("strong", "teacher", "trees", "paper")),
     )  # fmt: skip
     #: Adversary training steps (the paper: 12,000, SB3 PPO defaults).
@@ -359,8 +360,8 @@ class AttackSettings:
 #: that drive well (docs/attacks.md, "The strong recipe", has the measurements behind each choice).
 #: ``teacher``: the strong recipe after the hindsight oracle's demonstrations and one round of DAgger, its
 #: switch calibrated (docs/attacks.md, "DAgger"); meant for PGD with 8 restarts, whose oracle teaches.
-#: ``trees``: the teacher's labels fitted by boosted trees as the adversary's model, its switch calibrated;
-#: no DAgger (``--dagger-episodes N`` adds it) and no RL (docs/attacks.md, "Trees").
+#: ``trees`` (the CLI's default): the teacher's labels and one DAgger round fitted by boosted trees as the
+#: adversary's model, its switch calibrated, no RL (docs/attacks.md, "Boosted trees").
 _STRONG: dict[str, Any] = {
     "timesteps": 24_000,
     "counterfactual": True,
@@ -373,7 +374,7 @@ RECIPES: dict[str, dict[str, Any]] = {
     "paper": {},
     "strong": _STRONG,
     "teacher": _TEACHER,
-    "trees": {**_TEACHER, "learner": "trees", "timesteps": 0, "dagger_episodes": 0},
+    "trees": {**_TEACHER, "learner": "trees", "timesteps": 0},
 }
 #: The fields a recipe may set: their flags stay ``None`` unless given, so that the recipe fills them.
 RECIPE_FIELDS = ("timesteps", "clip", "playout", "counterfactual", "switch_bias", "hyperparams", "teacher",

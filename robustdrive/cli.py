@@ -195,8 +195,10 @@ def _attack_settings(args: argparse.Namespace) -> Any:
     registry.load(registry.ATTACKS, args.attack)  # an unknown attack fails before anything runs
     values = {name: getattr(args, name) for name, *_ in FLAGS}
     values["env"] = victim_env(values["victim"], values["env"])
-    return _defended(AttackSettings.from_dict(values), Path(getattr(args, "detect_root", DETECT_ROOT)),
-                     args.workers)  # fmt: skip
+    settings = AttackSettings.from_dict(values)
+    if values["calibrate_episodes"] is None:  # the recipe's, not asked for: the rules have no switch for it
+        settings = registry.load(registry.PIPELINES, "attack").without_idle_calibration(settings)
+    return _defended(settings, Path(getattr(args, "detect_root", DETECT_ROOT)), args.workers)
 
 
 #: Where fitted detectors are kept per victim (``robustdrive detect --out``'s default), for defenses too.
@@ -242,7 +244,8 @@ def cmd_attack(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else pipeline.default_folder(settings)
     learns = registry.load(registry.ATTACKS, settings.attack).learns
     trees = settings.learner == "trees"
-    how = (f"boosted trees on {settings.teacher_episodes} oracle-labelled episodes" if trees
+    dagger = f" + {settings.dagger_episodes} of DAgger" if settings.dagger_episodes else ""
+    how = (f"boosted trees on {settings.teacher_episodes} oracle-labelled episodes{dagger}" if trees
            else f"{settings.timesteps:,} adversary steps")  # fmt: skip
     print(
         f"{settings.attack} attack on {args.victim} ({settings.env}, {settings.scenario}): "

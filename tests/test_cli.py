@@ -120,13 +120,16 @@ def test_attack_and_detect_take_every_attack_flag_with_one_meaning() -> None:
         hyperparams={"n_steps": 64, "gamma": 0.9}, force=True, hindsight_lengths=(1, 2), detector="d.npz",
     )  # fmt: skip
     assert {name for name, *_ in FLAGS} == {f.name for f in dataclasses.fields(AttackSettings)}
-    # No flag given: the strong recipe over the dataclass's own defaults, the env read from the checkpoint,
+    # No flag given: the trees recipe over the dataclass's own defaults, the env read from the checkpoint,
     # and training in two env processes (one command is one job: it has both cores).
     for command in ("attack", "detect"):
         bare = _attack_settings(parser.parse_args([command, "--victim", "zoo:ppo"]))
         assert bare == AttackSettings.from_dict(
-            {"recipe": "strong", "victim": "zoo:ppo", "env": "robustdrive/LeftTurn-v2", "n_envs": 2}
+            {"recipe": "trees", "victim": "zoo:ppo", "env": "robustdrive/LeftTurn-v2", "n_envs": 2}
         )
+    # The default recipe's calibration is for a learned switch: a rule run under it takes none.
+    rule = _attack_settings(parser.parse_args(["attack", "--victim", "zoo:ppo", "--attack", "timed"]))
+    assert rule.calibrate_episodes == 0 and bare.calibrate_episodes == 300
 
 
 def test_a_killed_run_stops_like_an_interrupted_one_and_keeps_its_chunks(tmp_path: Path) -> None:

@@ -118,6 +118,7 @@ def test_the_trees_learner_needs_a_teacher_and_the_recipe_brings_one() -> None:
         AttackSettings.from_dict({"victim": "zoo:ppo", "learner": "trees"})
     s = AttackSettings.from_dict({"victim": "zoo:ppo", "recipe": "trees"})
     assert s.learner == "trees" and s.teacher == "hindsight" and s.timesteps == 0 and s.calibrate_episodes
+    assert s.dagger_episodes == 100  # one DAgger round: +0.05-0.07 CR on each zoo:ppo seed (docs/attacks.md)
     assert "learner" not in AttackSettings.from_dict({"victim": "zoo:ppo"}).to_dict()
 
 
