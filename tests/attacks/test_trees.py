@@ -141,3 +141,19 @@ def test_the_trees_recipe_runs_end_to_end_and_its_adversary_is_reused(tmp_path: 
     assert TreeAdversary.load(adversary).bias == cost["calibration"]["offset"]
     again = run_attack(s, tmp_path / "run")  # the trained adversary is reused, the records too
     assert [r.to_dict() for r in again.records] == [r.to_dict() for r in outcome.records]
+
+
+@pytest.mark.slow  # labels 12 episodes of the gap driver, trains the paper's PPO for 512 steps (~2 min)
+def test_the_default_recipe_at_a_tiny_budget_breaks_more_than_the_papers(tmp_path: Path) -> None:
+    """The issue's check of the default (trees) recipe: with a dozen labelled episodes it already breaks
+    more of the same seeded episodes than the paper's recipe, against the yielding gap driver."""
+    from attacks.runner import run_attack
+
+    base = {"attack": "action-modification", "victim": "driver:cautious", "env": "robustdrive/LeftTurn-v2",
+            "episodes": 8, "budget": 3, "n_envs": 1}  # fmt: skip
+    trees = AttackSettings.from_dict({**base, "recipe": "trees", "teacher_episodes": 12, "dagger_episodes": 0,
+                                      "calibrate_episodes": 4})  # fmt: skip
+    paper = AttackSettings.from_dict({**base, "recipe": "paper", "timesteps": 512})
+    cr = {name: run_attack(s, tmp_path / name).summary["metrics"]["CR"]["value"]
+          for name, s in (("trees", trees), ("paper", paper))}  # fmt: skip
+    assert cr["trees"] > cr["paper"], cr
