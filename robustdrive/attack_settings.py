@@ -83,7 +83,7 @@ class AttackSettings:
                        "pgd --pgd-restarts 8), teacher (the same labels cloned into PPO, then RL), strong "
                        "(PPO with counterfactual credit, no teacher) or paper (as published); the training "
                        "flags given override it", default="trees",
-                       choices=("strong", "teacher", "trees", "paper")),
+                       choices=("trees", "teacher", "strong", "paper")),
     )  # fmt: skip
     #: Adversary training steps (the paper: 12,000, SB3 PPO defaults).
     timesteps: int = field(
