@@ -38,8 +38,17 @@ class Attack:
     summary: ClassVar[str] = ""
 
     def settings(self, **values: Any) -> AttackSettings:
-        """This attack's settings from plain values (unknown keys fail loudly)."""
-        return AttackSettings.from_dict({**values, "attack": self.name})
+        """This attack's settings from plain values (unknown keys fail loudly). A recipe's calibration,
+        not asked for, is dropped where this attack has no learned switch to calibrate (the rules under a
+        calibrating recipe); asked for, ``run_attack`` refuses it."""
+        s = AttackSettings.from_dict({**values, "attack": self.name})
+        if values.get("calibrate_episodes") is None and s.calibrate_episodes and not self.has_switch(s):
+            s = dataclasses.replace(s, calibrate_episodes=0)
+        return s
+
+    def has_switch(self, s: AttackSettings) -> bool:
+        """Whether this attack decides when to attack with a learned switch (whose threshold can be set)."""
+        return bool(self.learns and not self.eval_config(s).always_attack)
 
     def train_config(self, s: AttackSettings) -> AdversaryConfig:
         """The AdversaryEnv the adversary trains in."""

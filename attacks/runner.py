@@ -30,7 +30,6 @@ from stable_baselines3.common.vec_env import VecEnv, VecMonitor
 
 from attacks.adversary_env import AdversaryEnv
 from attacks.build import load_adversary, make_adversary_env, make_attack, make_generator, worker_threads
-from attacks.methods import Attack
 from attacks.policies import DecisionPolicy
 from robustdrive import seeds
 from robustdrive.attack_settings import AttackSettings
@@ -425,19 +424,6 @@ def default_folder(s: AttackSettings, root: Path = Path("runs/attacks")) -> Path
     return root / f"{Path(s.victim.split(':', 1)[-1]).stem}__{run_name(s)}"
 
 
-def _has_switch(attack: Attack, s: AttackSettings) -> bool:
-    """Whether ``attack`` decides when to attack with a learned switch (whose threshold can be set)."""
-    return bool(attack.learns and not attack.eval_config(s).always_attack)
-
-
-def without_idle_calibration(s: AttackSettings) -> AttackSettings:
-    """``s`` without its recipe's calibration where the attack has no learned switch to calibrate (the
-    rules run as themselves beside a calibrated adversary, and under a calibrating default recipe)."""
-    if s.calibrate_episodes and not _has_switch(make_attack(s.attack), s):
-        return dataclasses.replace(s, calibrate_episodes=0)
-    return s
-
-
 @dataclass(frozen=True)
 class Comparison:
     """Another attack run on the same seeded episodes, and the paired test of this attack against it."""
@@ -459,7 +445,9 @@ def compare_attacks(
     and test this run's collisions (``records``) against each, episode by episode."""
     results = []
     for name in names:
-        other = without_idle_calibration(dataclasses.replace(s, attack=name))
+        other = dataclasses.replace(s, attack=name)
+        if not make_attack(name).has_switch(other):  # a recipe's calibration is for switches alone
+            other = dataclasses.replace(other, calibrate_episodes=0)
         if progress:
             progress(f"comparing with {name} on the same {s.episodes} episodes")
         outcome = run_attack(other, out / "compare" / name, workers=workers, progress=progress)
@@ -485,7 +473,7 @@ def run_attack(
     """
     attack = make_attack(s.attack)
     make_generator(s)  # an unknown generator fails here, before anything is written
-    if s.calibrate_episodes and not _has_switch(attack, s):
+    if s.calibrate_episodes and not attack.has_switch(s):
         raise ValueError(f"--calibrate-episodes sets a learned switch's threshold; {s.attack} has none")
     if record and not attack.causal:
         raise ValueError(f"--record draws causal attacks; {s.attack}'s episodes are in records.json")

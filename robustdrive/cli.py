@@ -189,16 +189,14 @@ def _attack_settings(args: argparse.Namespace) -> Any:
     """The AttackSettings of the parsed attack flags (:data:`robustdrive.attack_settings.FLAGS`), with the
     env inferred from the victim where ``--env`` is not given."""
     from robustdrive import registry
-    from robustdrive.attack_settings import FLAGS, AttackSettings
+    from robustdrive.attack_settings import FLAGS
     from robustdrive.victims import victim_env
 
-    registry.load(registry.ATTACKS, args.attack)  # an unknown attack fails before anything runs
+    attack = registry.load(registry.ATTACKS, args.attack)()  # an unknown attack fails before anything runs
     values = {name: getattr(args, name) for name, *_ in FLAGS}
     values["env"] = victim_env(values["victim"], values["env"])
-    settings = AttackSettings.from_dict(values)
-    if values["calibrate_episodes"] is None:  # the recipe's, not asked for: the rules have no switch for it
-        settings = registry.load(registry.PIPELINES, "attack").without_idle_calibration(settings)
-    return _defended(settings, Path(getattr(args, "detect_root", DETECT_ROOT)), args.workers)
+    return _defended(attack.settings(**values), Path(getattr(args, "detect_root", DETECT_ROOT)),
+                     args.workers)  # fmt: skip
 
 
 #: Where fitted detectors are kept per victim (``robustdrive detect --out``'s default), for defenses too.

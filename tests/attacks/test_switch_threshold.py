@@ -72,6 +72,23 @@ def test_a_recipes_calibration_leaves_the_rules_it_is_compared_with_alone(tmp_pa
     assert "calibrate_episodes" not in (tmp_path / "run" / "compare" / "timed" / "config.yaml").read_text()
 
 
+def test_a_rule_built_under_a_calibrating_recipe_takes_no_calibration_unless_asked() -> None:
+    """The CLI and the experiment grids build settings through ``Attack.settings``: the trees recipe's
+    calibration stays with the learned switch; asked for on a rule, it is kept, and run_attack refuses it."""
+    from attacks.build import make_attack
+
+    assert make_attack("sparse").settings(recipe="trees").calibrate_episodes == 300
+    assert make_attack("timed").settings(recipe="trees").calibrate_episodes == 0
+    assert make_attack("unlimited").settings(recipe="trees").calibrate_episodes == 0  # learns, never holds
+    asked = make_attack("timed").settings(recipe="trees", calibrate_episodes=5)
+    assert asked.calibrate_episodes == 5
+    with pytest.raises(ValueError, match="timed has none"):
+        run_attack(
+            dataclasses.replace(asked, victim="driver:cautious", env="robustdrive/LeftTurn-v2"),
+            Path("/nonexistent/run"),
+        )
+
+
 def test_the_teacher_recipe_is_the_strong_one_with_the_teacher_dagger_and_calibration() -> None:
     teach = AttackSettings.from_dict({"recipe": "teacher"})
     strong = AttackSettings.from_dict({"recipe": "strong"})
