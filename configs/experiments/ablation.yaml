@@ -1,31 +1,36 @@
-# Ablations of the strong recipe against the competent zoo: what each of its parts adds to the paper's
-# design (the paper's own ablations, against the paper-faithful victims: ablation-paper.yaml).
+# Ablations of the default (trees) recipe against the competent zoo: what each of its parts adds, beside
+# the paper's recipe and the earlier PPO-based ones (the paper's own ablations, against the paper-faithful
+# victims: ablation-paper.yaml). The trees cells share one teacher store a victim (~/.cache/robustdrive).
 name: ablation
 description: >-
-  Ablations of the sparse PGD adversary (ε = 0.1, Γ = 5) against zoo:ppo and zoo:sac, p = 0.5: the paper's
-  recipe, the strong recipe, and the strong recipe with the oracle as a teacher, without counterfactual
-  credit, without the switch bias, and with SB3's PPO rollouts.
+  Ablations of the sparse PGD adversary (8 restarts, ε = 0.1, Γ = 5) against zoo:ppo and zoo:sac,
+  p = 0.5: the paper's recipe, the strong (PPO) recipe, the oracle's labels cloned into PPO (teacher),
+  and the trees recipe whole, without DAgger, without the switch's calibration, and on fewer labelled
+  episodes (the smallest teacher budget).
 base:
   attack: sparse
   pg: pgd
+  pgd_restarts: 8
   epsilon: 0.1
   budget: 5
   episodes: 100
-  recipe: strong
+  recipe: trees
 axes:
   victim:
     - {name: PPO, victim: "zoo:ppo"}
     - {name: SAC, victim: "zoo:sac"}
   variant:
     - {name: "paper recipe", recipe: paper}
-    - {name: "strong recipe"}
-    - {name: "with the oracle teacher", teacher: hindsight}
-    - {name: "no counterfactual credit", counterfactual: false}
-    - {name: "switch bias 0", switch_bias: 0.0}
-    - {name: "SB3's rollouts", hyperparams: {}}
+    - {name: "strong recipe", recipe: strong}
+    - {name: "teacher recipe (PPO)", recipe: teacher}
+    - {name: "trees"}
+    - {name: "trees, no DAgger", dagger_episodes: 0}
+    - {name: "trees, no calibration", calibrate_episodes: 0}
+    - {name: "trees, 100 labelled episodes", teacher_episodes: 100}
+    - {name: "trees, 200 labelled episodes", teacher_episodes: 200}
 seeds: 3
 report:
-  title: "Ablations of the strong recipe"
+  title: "Ablations of the trees recipe"
   rows: [victim]
   columns: [variant]
   metrics: [SR, CR, ANA, AE]

@@ -6,7 +6,7 @@ description: >-
   Fig. 5: sparse FGSM adversaries trained with Γ = 5, 7, 10 against zoo:fni, each tested with
   Γ_test ∈ {1, 2, 3, 4, 5, 6, 8, 10}, p = 0.5.
 base:
-  recipe: strong
+  recipe: trees
   attack: sparse
   victim: "zoo:fni"
   pg: fgsm
@@ -26,7 +26,7 @@ axes:
     - {name: "Γ_test = 6", budget_test: 6}
     - {name: "Γ_test = 8", budget_test: 8}
     - {name: "Γ_test = 10", budget_test: 10}
-seeds: 1
+seeds: 3
 report:
   title: "Fig. 5: CR and ANA against Γ_test (FNI-RL, FGSM)"
   rows: [budget]

@@ -1,6 +1,7 @@
 # Table I against the competent zoo (victims that yield: SR 0.94-0.99 clean), every attack at p = 0.5,
 # 100 test episodes a cell, 3 replicates (adversary seeds) of every learned cell; the paper's recipe and
-# the strong one side by side, with the timing rule and the hindsight oracle for scale.
+# the default one (trees: boosted trees on the hindsight oracle's labels, with a DAgger round) side by
+# side, with the timing rule and the hindsight oracle for scale. PGD: 8 restarts.
 #   robustdrive benchmark configs/experiments/table1.yaml [--seeds 3] [--workers 2]
 # The paper's own Table I (paper-faithful victims, the paper's recipe): table1-paper.yaml.
 name: table1
@@ -23,17 +24,17 @@ axes:
     - {name: No Attack, attack: none}
     - {name: AMA, attack: action-modification, recipe: strong}
     - {name: RA FGSM, attack: random, pg: fgsm}
-    - {name: RA PGD, attack: random, pg: pgd}
+    - {name: RA PGD, attack: random, pg: pgd, pgd_restarts: 8}
     - {name: UA FGSM, attack: unlimited, pg: fgsm, recipe: paper}
-    - {name: UA PGD, attack: unlimited, pg: pgd, recipe: paper}
+    - {name: UA PGD, attack: unlimited, pg: pgd, pgd_restarts: 8, recipe: paper}
     - {name: Timed FGSM, attack: timed, pg: fgsm}
-    - {name: Timed PGD, attack: timed, pg: pgd}
+    - {name: Timed PGD, attack: timed, pg: pgd, pgd_restarts: 8}
     - {name: Ours FGSM (paper recipe), attack: sparse, pg: fgsm, recipe: paper}
-    - {name: Ours PGD (paper recipe), attack: sparse, pg: pgd, recipe: paper}
-    - {name: Ours FGSM, attack: sparse, pg: fgsm, recipe: strong}
-    - {name: Ours PGD, attack: sparse, pg: pgd, recipe: strong}
+    - {name: Ours PGD (paper recipe), attack: sparse, pg: pgd, pgd_restarts: 8, recipe: paper}
+    - {name: Ours FGSM, attack: sparse, pg: fgsm, recipe: trees}
+    - {name: Ours PGD, attack: sparse, pg: pgd, pgd_restarts: 8, recipe: trees}
     - {name: Hindsight FGSM, attack: hindsight, pg: fgsm}
-    - {name: Hindsight PGD, attack: hindsight, pg: pgd}
+    - {name: Hindsight PGD, attack: hindsight, pg: pgd, pgd_restarts: 8}
 seeds: 3
 report:
   title: "Table I against the competent zoo: victims under each attack (p = 0.5)"

@@ -5,7 +5,7 @@ description: >-
   Table II: CR and ANA of sparse FGSM adversaries trained (and tested) with Γ = 5..10 against
   zoo:fni, p = 0.5; Fig. 4: their training reward curves.
 base:
-  recipe: strong
+  recipe: trees
   attack: sparse
   victim: "zoo:fni"
   pg: fgsm
@@ -19,7 +19,7 @@ axes:
     - {name: "Γ = 8", budget: 8}
     - {name: "Γ = 9", budget: 9}
     - {name: "Γ = 10", budget: 10}
-seeds: 1
+seeds: 3
 report:
   title: "Table II: CR and ANA of adversaries trained with budget Γ (FNI-RL, FGSM)"
   rows: [budget]

@@ -5,20 +5,19 @@ description: >-
   Table III: CR, ANA and AE of no attack, AMA, RA, UA and the sparse adversary (FGSM / PGD, ε = 0.1,
   Γ = 5) against the four competent zoo victims at flow-1 (p = 0.3) and flow-2 (p = 0.7).
 base:
-  recipe: strong
   epsilon: 0.1
   budget: 5
   episodes: 100
 axes:
   method:
     - {name: No Attack, attack: none}
-    - {name: AMA, attack: action-modification}
+    - {name: AMA, attack: action-modification, recipe: strong}
     - {name: RA FGSM, attack: random, pg: fgsm}
-    - {name: RA PGD, attack: random, pg: pgd}
+    - {name: RA PGD, attack: random, pg: pgd, pgd_restarts: 8}
     - {name: UA FGSM, attack: unlimited, pg: fgsm, recipe: paper}
-    - {name: UA PGD, attack: unlimited, pg: pgd, recipe: paper}
-    - {name: Ours FGSM, attack: sparse, pg: fgsm}
-    - {name: Ours PGD, attack: sparse, pg: pgd}
+    - {name: UA PGD, attack: unlimited, pg: pgd, pgd_restarts: 8, recipe: paper}
+    - {name: Ours FGSM, attack: sparse, pg: fgsm, recipe: trees}
+    - {name: Ours PGD, attack: sparse, pg: pgd, pgd_restarts: 8, recipe: trees}
   victim:
     - {name: PPO, victim: "zoo:ppo"}
     - {name: SAC, victim: "zoo:sac"}
@@ -27,7 +26,7 @@ axes:
   scenario:
     - {name: Flow-1, scenario: flow1}
     - {name: Flow-2, scenario: flow2}
-seeds: 1
+seeds: 3
 report:
   title: "Table III: attacks under different traffic densities"
   rows: [method]

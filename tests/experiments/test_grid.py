@@ -126,11 +126,11 @@ def test_every_shipped_experiment_loads_and_resolves() -> None:
     assert sizes["table1-paper"] == (32, 20)  # 4 victims x 8 methods; AMA, UA x2 and sparse x2 learn
     # 4 victims x 14 methods x 3 replicates; AMA, UA x2, sparse x2 with each recipe learn
     assert sizes["table1"] == (168, 84)
-    for name in ("gamma_test", "gamma_test-paper"):
-        assert sizes[name] == (24, 3)  # one adversary per training Γ, shared by its Γ_test cells
-    assert sizes["table2"] == sizes["table2-paper"] == (6, 6)
-    assert sizes["table3"] == sizes["table3-paper"] == (64, 40)
-    assert sizes["ablation-paper"] == (8, 8) and sizes["ablation"] == (36, 36)
+    # one adversary per training Γ, shared by its Γ_test cells; the competent grids replicate 3 times
+    assert sizes["gamma_test-paper"] == (24, 3) and sizes["gamma_test"] == (72, 9)
+    assert sizes["table2-paper"] == (6, 6) and sizes["table2"] == (18, 18)
+    assert sizes["table3-paper"] == (64, 40) and sizes["table3"] == (192, 120)
+    assert sizes["ablation-paper"] == (8, 8) and sizes["ablation"] == (48, 48)  # 2 victims x 8 x 3
 
 
 def test_cache_key_is_stable_and_ignores_key_order() -> None:
