@@ -42,8 +42,13 @@ class Attack:
         not asked for, is dropped where this attack has no learned switch to calibrate (the rules under a
         calibrating recipe); asked for, ``run_attack`` refuses it."""
         s = AttackSettings.from_dict({**values, "attack": self.name})
-        if values.get("calibrate_episodes") is None and s.calibrate_episodes and not self.has_switch(s):
-            s = dataclasses.replace(s, calibrate_episodes=0)
+        return s if values.get("calibrate_episodes") is not None else self.without_idle_calibration(s)
+
+    def without_idle_calibration(self, s: AttackSettings) -> AttackSettings:
+        """``s`` without its calibration where this attack has no learned switch for it: a recipe's
+        calibration is for switches alone (the rules beside a calibrated adversary, or under its recipe)."""
+        if s.calibrate_episodes and not self.has_switch(s):
+            return dataclasses.replace(s, calibrate_episodes=0)
         return s
 
     def has_switch(self, s: AttackSettings) -> bool:

@@ -445,9 +445,7 @@ def compare_attacks(
     and test this run's collisions (``records``) against each, episode by episode."""
     results = []
     for name in names:
-        other = dataclasses.replace(s, attack=name)
-        if not make_attack(name).has_switch(other):  # a recipe's calibration is for switches alone
-            other = dataclasses.replace(other, calibrate_episodes=0)
+        other = make_attack(name).without_idle_calibration(dataclasses.replace(s, attack=name))
         if progress:
             progress(f"comparing with {name} on the same {s.episodes} episodes")
         outcome = run_attack(other, out / "compare" / name, workers=workers, progress=progress)
