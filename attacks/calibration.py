@@ -13,6 +13,9 @@ the saved adversary is a PPO policy like any other, and at test time nothing of 
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+import io
+import zipfile
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -40,16 +43,18 @@ def calibrate_switch(
     folder: Path,
     evaluate: Evaluate,
     progress: Callable[[str], None] | None = None,
+    budget_test: int | None = None,
 ) -> dict[str, Any]:
     """Shift ``model``'s switch mean by the offset of :data:`OFFSETS` with the best AE on
-    ``s.calibrate_episodes`` episodes (budget Γ, ``s.n_envs`` processes); returns what each offset got.
+    ``s.calibrate_episodes`` episodes (``s.n_envs`` processes) played with ``budget_test`` attacks (default
+    Γ: the budget it trained with); returns what each offset got.
 
     Each offset's adversary and episode records are kept in ``folder/<digest of the trained
     policy>/offset<b>/``, so an interrupted calibration resumes.
     """
     n = s.calibrate_episodes
     first = seeds.ADVERSARY_CALIBRATION.at(0, n)
-    check = dataclasses.replace(s, eval_seed=first, episodes=n, budget_test=None)
+    check = dataclasses.replace(s, eval_seed=first, episodes=n, budget_test=budget_test)
     here = folder / weights_digest(model)
     offsets, get_bias, set_bias = _switch(model)
     trained = get_bias()
@@ -76,8 +81,39 @@ def calibrate_switch(
     set_bias(trained + best)
     if progress:
         progress(f"switch threshold: offset {best:+.1f} kept")
-    return {"episodes": n, "offset": best, "tried": {f"{b:+.1f}": m for b, m in tried.items()},
-            "env_steps": steps}  # fmt: skip
+    return {"episodes": n, "budget": check.gamma_test, "offset": best,
+            "tried": {f"{b:+.1f}": m for b, m in tried.items()}, "env_steps": steps}  # fmt: skip
+
+
+class SavedSwitch:
+    """A saved PPO adversary whose switch is calibrated again (``--recalibrate``), read and written without
+    unpickling: ``policy.pth`` as plain tensors, the switch's mean its ``action_net.bias[0]``, every other
+    entry of the zip copied as it is."""
+
+    def __init__(self, path: str | Path) -> None:
+        import torch
+
+        with zipfile.ZipFile(path) as zf:
+            self._entries = {name: zf.read(name) for name in zf.namelist()}
+        self._weights = torch.load(io.BytesIO(self._entries["policy.pth"]), map_location="cpu",
+                                   weights_only=True)  # fmt: skip
+        self._digest = hashlib.sha256(self._entries["policy.pth"]).hexdigest()[:16]
+        self.bias = float(self._weights["action_net.bias"][0])
+
+    def digest(self) -> str:
+        """16 hex digits of the weights as loaded (names the calibration's folder)."""
+        return self._digest
+
+    def save(self, path: str | Path) -> None:
+        """The zip as loaded, with the switch's mean set to :attr:`bias`."""
+        import torch
+
+        self._weights["action_net.bias"][0] = self.bias
+        buffer = io.BytesIO()
+        torch.save(self._weights, buffer)
+        with zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED) as zf:
+            for name, data in self._entries.items():
+                zf.writestr(name, buffer.getvalue() if name == "policy.pth" else data)
 
 
 def _switch(model: Any) -> tuple[Sequence[float], Callable[[], float], Callable[[float], None]]:
@@ -85,12 +121,13 @@ def _switch(model: Any) -> tuple[Sequence[float], Callable[[], float], Callable[
     units, or a tree adversary's logit offset (:data:`attacks.trees.CALIBRATION_OFFSETS`)."""
     from attacks.trees import CALIBRATION_OFFSETS, TreeAdversary
 
-    if isinstance(model, TreeAdversary):
+    if isinstance(model, TreeAdversary | SavedSwitch):
 
-        def set_trees(b: float) -> None:
+        def set_bias(b: float) -> None:
             model.bias = b
 
-        return CALIBRATION_OFFSETS, lambda: float(model.bias), set_trees
+        offsets = CALIBRATION_OFFSETS if isinstance(model, TreeAdversary) else OFFSETS
+        return offsets, lambda: float(model.bias), set_bias
     import torch
 
     bias = model.policy.action_net.bias

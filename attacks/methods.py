@@ -48,7 +48,7 @@ class Attack:
         """``s`` without its calibration where this attack has no learned switch for it: a recipe's
         calibration is for switches alone (the rules beside a calibrated adversary, or under its recipe)."""
         if s.calibrate_episodes and not self.has_switch(s):
-            return dataclasses.replace(s, calibrate_episodes=0)
+            return dataclasses.replace(s, calibrate_episodes=0, recalibrate=False)
         return s
 
     def has_switch(self, s: AttackSettings) -> bool:

@@ -232,6 +232,26 @@ def _finish_training(s: AttackSettings, model: Any, cost: dict[str, Any], out: P
     return path
 
 
+def recalibrated(
+    s: AttackSettings, adversary: Path, out: Path, progress: Callable[[str], None] | None = None
+) -> Path:
+    """``adversary`` with its switch's threshold set anew on the calibration episodes played with Γ_test
+    attacks (``out/adversary.zip``; what each offset got in ``out/calibration.json``). The offsets are
+    relative to its threshold as saved, so an adversary calibrated for Γ keeps it where Γ_test = Γ."""
+    from attacks.calibration import SavedSwitch, calibrate_switch
+    from attacks.trees import TreeAdversary, is_tree_adversary
+
+    model = TreeAdversary.load(adversary) if is_tree_adversary(adversary) else SavedSwitch(adversary)
+    if progress:
+        progress(f"setting the switch's threshold for Γ_test = {s.gamma_test} on {s.calibrate_episodes} "
+                 "calibration episodes")  # fmt: skip
+    result = calibrate_switch(s, model, out, evaluate_attack, progress, budget_test=s.gamma_test)
+    path = out / "adversary.zip"
+    atomic_write(path, model.save)
+    atomic_write_text(out / "calibration.json", json.dumps({"adversary": str(adversary), **result}, indent=2))
+    return path
+
+
 #: Replaces an attack's decision policy for an evaluation (an ablation of it); picklable for workers.
 PolicyWrapper = Callable[[DecisionPolicy], DecisionPolicy]
 
@@ -483,6 +503,8 @@ def run_attack(
                 progress(f"reusing the trained adversary in {adversary}")
         else:
             train_adversary(s, out, progress)
+    if s.recalibrate and adversary is not None:
+        adversary = recalibrated(s, adversary, out / "recalibrated", progress)
     records = evaluate_attack(s, adversary, out, workers, on_chunk)
     result = summary(s, records, adversary)
     atomic_write_text(out / "records.json", json.dumps([r.to_dict() for r in records]))

@@ -165,6 +165,14 @@ class AttackSettings:
         default=0,
         metadata=_flag("after training, set the switch's threshold for the best AE on N episodes", type=int),
     )
+    #: Before evaluating, set the switch's threshold anew on those episodes played with Γ_test attacks: an
+    #: adversary trained with Γ and given fewer attacks keeps them for where it is surest. Evaluation only
+    #: (cells that differ in it share one trained adversary); the calibration's seeds, never the test's.
+    recalibrate: bool = field(
+        default=False,
+        metadata=_flag("before evaluating, set the switch's threshold anew for Γ_test on the "
+                       "--calibrate-episodes episodes (a trained or --adversary one)", action="store_true"),
+    )  # fmt: skip
     #: What the adversary's decisions are: ``ppo``, the paper's PPO policy (an MLP; cloned from the teacher,
     #: then RL); ``trees``, gradient-boosted trees fitted on the teacher's (and DAgger's) labels, no RL
     #: (:mod:`attacks.trees`: they tell the critical moments apart where the MLP does not).
@@ -254,6 +262,9 @@ class AttackSettings:
             raise ValueError("--dagger-episodes must be >= 0 and --dagger-rounds >= 1")
         if self.calibrate_episodes < 0:
             raise ValueError(f"--calibrate-episodes must be >= 0, got {self.calibrate_episodes}")
+        if self.recalibrate and not self.calibrate_episodes:
+            raise ValueError("--recalibrate plays calibration episodes; give --calibrate-episodes N "
+                             "(the teacher and trees recipes: 300)")  # fmt: skip
         if self.teacher_redraws < 0:
             raise ValueError(f"--teacher-redraws must be >= 0, got {self.teacher_redraws}")
         if self.teacher_redraws and (not self.teacher or self.pg != "pgd"):
@@ -339,6 +350,8 @@ class AttackSettings:
             del out["dagger_labels"]
         if out["calibrate_episodes"] == 0:
             del out["calibrate_episodes"]
+        if not out["recalibrate"]:
+            del out["recalibrate"]
         out["defenses"] = list(out["defenses"])
         if not out["defenses"]:
             del out["defenses"]

@@ -20,12 +20,14 @@ OTHER = {
     "defenses": ("repair", "smooth:k=2"), "alarm_penalty": 0.5, "surrogate": "s.pt", "queries": 50,
     "through_defense": True, "dagger_episodes": 5, "dagger_rounds": 2, "dagger_labels": "playout",
     "clone_balance": 0.5, "calibrate_episodes": 20, "teacher_redraws": 4, "learner": "trees",
+    "recalibrate": True,
 }  # fmt: skip
 #: Fields that need another to mean anything (DAgger relabels the teacher's clone).
 NEEDS = {
     "dagger_episodes": {"teacher": "hindsight"},
     "teacher_redraws": {"teacher": "hindsight", "pg": "pgd"},
     "learner": {"teacher": "hindsight"},
+    "recalibrate": {"calibrate_episodes": 20},
 }
 
 

@@ -46,7 +46,7 @@ from robustdrive.seeds import MAX_REPLICATES, replicate_block
 CACHE_VERSION = 1
 
 #: Settings that shape a trained adversary: cells differing only elsewhere (Γ_test, evaluation) share one.
-EVAL_ONLY_FIELDS = frozenset({"budget_test", "episodes", "eval_seed", "hindsight_lengths"})
+EVAL_ONLY_FIELDS = frozenset({"budget_test", "episodes", "eval_seed", "hindsight_lengths", "recalibrate"})
 
 
 @dataclass(frozen=True)

@@ -24,15 +24,24 @@ def _switch_bias(zip_path: Path) -> float:
         return float(torch.load(io.BytesIO(zf.read("policy.pth")), weights_only=True)["action_net.bias"][0])
 
 
-def test_the_offset_with_the_best_ae_is_kept_in_the_saved_adversary(tmp_path: Path) -> None:
-    """An adversary whose switch starts at the paper's mean 0 (attacking about half the steps): each offset
-    is measured on the calibration seeds, the best AE's is baked into ``adversary.zip``, and the env steps
-    are counted."""
-    s = AttackSettings(attack="action-modification", victim="driver:cautious", env="robustdrive/LeftTurn-v2",
-                       episodes=2, budget=3, timesteps=64, hyperparams={"n_steps": 64, "batch_size": 32},
-                       calibrate_episodes=3)  # fmt: skip
-    out = tmp_path / "run"
-    run_attack(s, out)
+#: A tiny adversary whose switch starts at the paper's mean 0 (attacking about half the steps), calibrated.
+TINY = AttackSettings(attack="action-modification", victim="driver:cautious", env="robustdrive/LeftTurn-v2",
+                      episodes=2, budget=3, timesteps=64, hyperparams={"n_steps": 64, "batch_size": 32},
+                      calibrate_episodes=3)  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def calibrated(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The run folder of :data:`TINY`, trained and calibrated with its Γ."""
+    out = tmp_path_factory.mktemp("calibrated") / "run"
+    run_attack(TINY, out)
+    return out
+
+
+def test_the_offset_with_the_best_ae_is_kept_in_the_saved_adversary(calibrated: Path) -> None:
+    """Each offset is measured on the calibration seeds, the best AE's is baked into ``adversary.zip``, and
+    the env steps are counted."""
+    out = calibrated
     cost = json.loads((out / "train.json").read_text())
     cal = cost["calibration"]
     assert cal["episodes"] == 3 and list(cal["tried"]) == [f"{b:+.1f}" for b in OFFSETS]
@@ -48,6 +57,38 @@ def test_the_offset_with_the_best_ae_is_kept_in_the_saved_adversary(tmp_path: Pa
     assert cal["env_steps"] > 0 and cost["env_steps"] >= cal["env_steps"]
     # a lower threshold attacks at fewer states: the deepest offset spends the least
     assert cal["tried"]["-0.6"]["ANA"] <= cal["tried"]["+0.0"]["ANA"]
+
+
+def test_recalibration_sets_the_threshold_anew_for_the_test_budget(calibrated: Path, tmp_path: Path) -> None:
+    """``--budget-test 1 --recalibrate --adversary RUN/adversary.zip``: the calibration episodes are played
+    with one attack each, the best AE's offset is added to the threshold as saved, and that adversary is
+    the one evaluated; the given adversary is left as it was."""
+    given = calibrated / "adversary.zip"
+    before = given.read_bytes()
+    s = dataclasses.replace(TINY, budget_test=1, recalibrate=True)
+    result = run_attack(s, tmp_path / "run", adversary=given).summary
+    cal = json.loads((tmp_path / "run" / "recalibrated" / "calibration.json").read_text())
+    assert (cal["adversary"], cal["budget"], cal["episodes"]) == (str(given), 1, 3)
+    assert list(cal["tried"]) == [f"{b:+.1f}" for b in OFFSETS]
+    assert all(m["ANA"] <= 1 for m in cal["tried"].values())  # played with Γ_test = 1
+    assert cal["tried"][f"{cal['offset']:+.1f}"]["AE"] == max(m["AE"] for m in cal["tried"].values())
+    now = tmp_path / "run" / "recalibrated" / "adversary.zip"
+    assert _switch_bias(now) == pytest.approx(_switch_bias(given) + cal["offset"], abs=1e-6)
+    assert result["adversary"] == str(now) and result["budget_test"] == 1
+    assert given.read_bytes() == before
+    with zipfile.ZipFile(given) as old, zipfile.ZipFile(now) as new:  # only the weights were rewritten
+        assert old.namelist() == new.namelist()
+        assert all(old.read(n) == new.read(n) for n in old.namelist() if n != "policy.pth")
+
+
+def test_recalibration_needs_calibration_episodes_and_a_switch() -> None:
+    from attacks.build import make_attack
+
+    with pytest.raises(ValueError, match="--recalibrate plays calibration episodes"):
+        AttackSettings(recalibrate=True)
+    # beside a recalibrated adversary the rules run as themselves
+    assert make_attack("timed").settings(recipe="trees", recalibrate=True).recalibrate is False
+    assert make_attack("sparse").settings(recipe="trees", recalibrate=True).recalibrate is True
 
 
 def test_calibration_is_refused_where_there_is_no_switch(tmp_path: Path) -> None:

@@ -150,7 +150,7 @@ def test_resolved_key_is_sensitive_to_every_attack_setting() -> None:
         "teacher": "hindsight", "teacher_episodes": 7, "defenses": ["repair"], "alarm_penalty": 0.1,
         "queries": 50, "through_defense": True, "clone_balance": 0.5, "dagger_episodes": 5,
         "dagger_rounds": 2, "dagger_labels": "playout", "calibrate_episodes": 20, "teacher_redraws": 4,
-        "learner": "trees",
+        "learner": "trees", "recalibrate": True,
     }  # fmt: skip
     fields = {f.name for f in dataclasses.fields(AttackSettings)}
     assert fields <= set(changed) | {"detector", "surrogate"}, "a new AttackSettings field needs a line here"
@@ -164,9 +164,10 @@ def test_resolved_key_is_sensitive_to_every_attack_setting() -> None:
 
 
 def test_cells_that_differ_only_in_evaluation_share_the_adversary() -> None:
-    exp = _exp(axes={"budget_test": [1, 2, 3]}, base={"attack": "sparse", "timesteps": 64}, report={})
+    exp = _exp(axes={"budget_test": [1, 2, 3], "recalibrate": [False, True]},
+               base={"attack": "sparse", "timesteps": 64, "calibrate_episodes": 3}, report={})  # fmt: skip
     cells = [resolve(c, {}) for c in expand(exp, seeds=1)]
-    assert len({c.key for c in cells}) == 3 and len({c.train_key for c in cells}) == 1
+    assert len({c.key for c in cells}) == 6 and len({c.train_key for c in cells}) == 1
 
 
 @pytest.mark.parametrize(
