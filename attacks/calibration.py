@@ -91,12 +91,11 @@ class SavedSwitch:
     entry of the zip copied as it is."""
 
     def __init__(self, path: str | Path) -> None:
-        import torch
+        from robustdrive.victims.sb3 import policy_state
 
         with zipfile.ZipFile(path) as zf:
             self._entries = {name: zf.read(name) for name in zf.namelist()}
-        self._weights = torch.load(io.BytesIO(self._entries["policy.pth"]), map_location="cpu",
-                                   weights_only=True)  # fmt: skip
+        self._weights = policy_state(path)
         self._digest = hashlib.sha256(self._entries["policy.pth"]).hexdigest()[:16]
         self.bias = float(self._weights["action_net.bias"][0])
 
