@@ -17,7 +17,7 @@ import dataclasses
 import json
 import logging
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
@@ -25,6 +25,7 @@ from typing import Any, cast
 
 import gymnasium as gym
 import numpy as np
+import yaml
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecEnv, VecMonitor
 
@@ -512,3 +513,77 @@ def run_attack(
     if record:
         record_pictures(s, adversary, out, record)
     return AttackOutcome(result, records)
+
+
+def seeds_table(runs: Sequence[Path]) -> str:
+    """Markdown: run folders of one attack that differ only in the adversary seed (``robustdrive attack
+    --seed K``), a row each (CR with its 95% interval, ANA, AE, and the paired test against every attack
+    it was compared with on the same episodes, ``--compare``) and their mean ± sd: a learned attack's
+    result rests on its seeds, not on one. A non-causal oracle among the compared gets the mean's ratio."""
+    if not runs:
+        raise ValueError("give at least one attack run folder")
+    configs, results, compared = [], [], []
+    for run in runs:
+        if not (run / "config.yaml").is_file():
+            raise ValueError(f"{run} is not an attack run folder (no config.yaml)")
+        if not (run / "metrics.json").is_file():
+            raise ValueError(
+                f"{run} has not finished (no metrics.json): rerun its attack command to resume it"
+            )
+        configs.append(dict(yaml.safe_load((run / "config.yaml").read_text())))
+        results.append(json.loads((run / "metrics.json").read_text()))
+        table = json.loads((run / "compare.json").read_text()) if (run / "compare.json").is_file() else []
+        compared.append({c["attack"]: c for c in table})
+    seeds = [int(c["seed"]) for c in configs]
+    if len(set(seeds)) < len(seeds):
+        raise ValueError(f"the runs repeat an adversary seed ({seeds}): give each seed's run once")
+    for run, config in zip(runs[1:], configs[1:], strict=True):
+        differ = sorted(k for k in set(config) | set(configs[0])
+                        if k != "seed" and config.get(k) != configs[0].get(k))  # fmt: skip
+        if differ:
+            raise ValueError(f"{run} and {runs[0]} differ in more than the seed ({', '.join(differ)}): "
+                             "report runs of one attack")  # fmt: skip
+    names = list(dict.fromkeys(name for c in compared for name in c))
+
+    def rate(m: dict[str, Any]) -> str:
+        return f"{m['value']:.2f} [{m['low']:.2f}, {m['high']:.2f}]"
+
+    def spread(values: list[float]) -> str:
+        sd = f"{np.std(values, ddof=1):.3f}" if len(values) > 1 else "–"
+        return f"{np.mean(values):.3f} ± {sd}"
+
+    head = ["adversary seed", "CR [95% CI]", "ANA", "AE", *(f"{n}: CR; only this / only {n}, McNemar p"
+                                                         for n in names)]  # fmt: skip
+    lines = ["| " + " | ".join(head) + " |", "|---" * len(head) + "|"]
+    for seed, result, against in zip(seeds, results, compared, strict=True):
+        m = result["metrics"]
+        cells = [str(seed), rate(m["CR"]), f"{m['ANA']['value']:.2f}", f"{m['AE']['value']:.2f}"]
+        for name in names:
+            if name not in against:
+                cells.append("–")
+                continue
+            t = against[name]["paired_test"]
+            cells.append(f"{against[name]['metrics']['CR']['value']:.2f}; {t['only_a']} / {t['only_b']}, "
+                         f"p = {t['p_value']:.2g}")  # fmt: skip
+        lines.append("| " + " | ".join(cells) + " |")
+    crs = [r["metrics"]["CR"]["value"] for r in results]
+    anas = [r["metrics"]["ANA"]["value"] for r in results]
+    aes = [r["metrics"]["AE"]["value"] for r in results]
+    lines.append(f"| mean ± sd | {spread(crs)} | {np.mean(anas):.2f} | {spread(aes)} |" + " |" * len(names))
+    first = results[0]
+    learns = make_attack(first["attack"]).learns and "recipe" in configs[0]
+    recipe = f" ({configs[0]['recipe']})" if learns else ""
+    lo, hi = first["seeds"]
+    what = (f"{first['attack']}{recipe} against {first['victim']}: {first['pg']}, ε {first['epsilon']:g}, "
+            f"Γ {first['budget']}, Γ_test {first['budget_test']}")  # fmt: skip
+    lines += ["", f"{what}; {len(runs)} adversary seed(s) ({', '.join(map(str, seeds))}), each on "
+              f"{first['episodes']} episodes (seeds {lo}–{hi}), the compared attacks on the same; 95% Wilson "
+              "intervals, mean ± sd (sample) over the seeds."]  # fmt: skip
+    for name in names:
+        ceiling = np.mean([c[name]["metrics"]["CR"]["value"] for c in compared if name in c])
+        if make_attack(name).causal or ceiling == 0:
+            continue
+        lines.append(
+            f"Mean CR {np.mean(crs):.3f} = {np.mean(crs) / ceiling:.2f} × the {name} oracle's {ceiling:.2f}."
+        )
+    return "\n".join(lines) + "\n"

@@ -287,25 +287,46 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
     return 0
 
 
+def _adversarial_run(run: Path) -> bool:
+    """An adversarial-training run folder: it writes summary.json."""
+    return (run / "summary.json").is_file()
+
+
+def _attack_run(run: Path) -> bool:
+    """An attack run folder: its config.yaml holds an attack's settings (a benchmark's has grid.json)."""
+    import yaml
+
+    config = run / "config.yaml"
+    if not config.is_file() or (run / "grid.json").is_file():
+        return False
+    settings = yaml.safe_load(config.read_text())
+    return isinstance(settings, dict) and {"attack", "victim", "pg"} <= set(settings)
+
+
 def cmd_report(args: argparse.Namespace) -> int:
-    """Tables and figures of a benchmark run folder (finished cells; pending ones are marked), or the
-    rounds of adversarial-training runs over their training seeds."""
+    """Tables and figures of a benchmark run folder (finished cells; pending ones are marked), the rounds
+    of adversarial-training runs over their training seeds, or attack runs over their adversary seeds."""
     from robustdrive.experiments import write_report
 
     runs = [Path(r) for r in args.run]
-    if all((r / "summary.json").is_file() for r in runs):
+    kind = next((k for k, is_kind in (("adversarial-train", _adversarial_run), ("attack", _attack_run))
+                 if all(map(is_kind, runs))), None)  # fmt: skip
+    if kind is not None:
         from robustdrive import registry
 
-        table = registry.load(registry.PIPELINES, "adversarial-train").seeds_table(runs)
+        table = registry.load(registry.PIPELINES, kind).seeds_table(runs)
         print(table, end="")
         if args.out:
             Path(args.out).write_text(table)
             print(f"wrote {args.out}")
         return 0
     if len(runs) > 1:
-        other = next(r for r in runs if not (r / "summary.json").is_file())
-        raise ValueError(f"{other} is not an adversarial-training run folder (no summary.json); report "
-                         "takes one benchmark run folder or several adversarial-training ones")  # fmt: skip
+        odd = [r for r in runs if not (_adversarial_run(r) or _attack_run(r))]
+        if not odd:
+            raise ValueError("these run folders mix adversarial-training and attack runs: report one kind")
+        raise ValueError(f"{odd[0]} is neither an adversarial-training run folder (summary.json) nor an "
+                         "attack one (config.yaml of an attack); report takes one benchmark run folder, or "
+                         "several adversarial-training or attack run folders of one setting")  # fmt: skip
     paths = write_report(runs[0])
     print(paths[0].read_text())
     for path in paths:
@@ -572,11 +593,13 @@ def build_parser() -> argparse.ArgumentParser:
         "report", help="tables (Markdown, CSV, JSON) and figures of a benchmark run folder",
         description="A benchmark run folder: its tables and figures, written into it. Adversarial-training "
         "run folders of one victim and config (one per training seed): each round's median [min, max] "
-        "over the seeds and each seed's last round paired with its round 0.",
+        "over the seeds and each seed's last round paired with its round 0. Attack run folders of one "
+        "setting (one per adversary seed, robustdrive attack --seed K): each seed's CR, ANA, AE and paired "
+        "tests against the attacks it was compared with, and their mean ± sd.",
     )  # fmt: skip
-    p.add_argument("run", nargs="+", help="a benchmark run folder (holding grid.json), or "
-                   "adversarial-training run folders (holding summary.json)")  # fmt: skip
-    p.add_argument("--out", help="adversarial-training runs: also write the Markdown table here")
+    p.add_argument("run", nargs="+", help="a benchmark run folder (holding grid.json), adversarial-"
+                   "training run folders (holding summary.json) or attack run folders")  # fmt: skip
+    p.add_argument("--out", help="adversarial-training or attack runs: also write the Markdown table here")
     p.set_defaults(func=cmd_report)
 
     p = sub.add_parser(

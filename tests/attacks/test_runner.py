@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+import yaml
 
 from attacks.runner import make_attack, run_attack, train_adversary
 from robustdrive.attack_settings import AttackSettings
@@ -125,6 +126,65 @@ def test_cli_attack_prints_every_metric_and_writes_json(
     (row,) = json.loads((tmp_path / "run" / "compare.json").read_text())
     assert row["attack"] == "none" and row["metrics"]["ANA"]["value"] == 0
     assert "McNemar p =" in text and (tmp_path / "run" / "compare" / "none" / "records.json").is_file()
+    # the seeds report reads the real run folder: its row, the clean comparison's paired test
+    assert main(["report", str(tmp_path / "run")]) == 0
+    report = capsys.readouterr().out
+    test = row["paired_test"]
+    assert f"; {test['only_a']} / {test['only_b']}, p = " in report.splitlines()[2]
+    assert "timed against zoo:sac-paper: pgd, ε 0.1, Γ 5, Γ_test 5; 1 adversary seed(s) (0)" in report
+
+
+def _attack_run(folder: Path, seed: int, cr: float, oracle: float, **config: Any) -> Path:
+    """An attack run folder as ``robustdrive attack`` leaves it, with made-up figures."""
+    folder.mkdir()
+    settings = {
+        "attack": "sparse",
+        "victim": "zoo:ppo",
+        "pg": "pgd",
+        "seed": seed,
+        "recipe": "trees",
+        **config,
+    }
+    (folder / "config.yaml").write_text(yaml.safe_dump(settings))
+    metrics = {"CR": {"value": cr, "low": cr - 0.1, "high": cr + 0.1}, "ANA": {"value": 2.0},
+               "AE": {"value": cr - 0.1}}  # fmt: skip
+    (folder / "metrics.json").write_text(json.dumps({
+        "attack": "sparse", "victim": "zoo:ppo", "pg": "pgd", "epsilon": 0.1, "budget": 5, "budget_test": 5,
+        "episodes": 100, "seeds": [0, 99], "metrics": metrics}))  # fmt: skip
+    compared = [{"attack": name, "metrics": {"CR": {"value": value}},
+                 "paired_test": {"only_a": seed, "only_b": 2, "p_value": 0.5}}
+                for name, value in (("timed", 0.4), ("hindsight", oracle))]  # fmt: skip
+    (folder / "compare.json").write_text(json.dumps(compared))
+    return folder
+
+
+def test_the_seeds_report_gives_each_adversary_seed_a_row_and_their_mean_and_sd(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    runs = [_attack_run(tmp_path / f"s{k}", k, cr, oracle)
+            for k, cr, oracle in ((0, 0.6, 0.9), (1, 0.7, 0.9), (2, 0.8, 0.9))]  # fmt: skip
+    out = tmp_path / "seeds.md"
+    assert main(["report", *map(str, runs), "--out", str(out)]) == 0
+    table = out.read_text()
+    rows = {line.split(" | ")[0]: line for line in table.splitlines() if line.startswith("| ")}
+    assert (
+        rows["| 1"] == "| 1 | 0.70 [0.60, 0.80] | 2.00 | 0.60 | 0.40; 1 / 2, p = 0.5 | 0.90; 1 / 2, p = 0.5 |"
+    )
+    assert rows["| mean ± sd"].startswith("| mean ± sd | 0.700 ± 0.100 | 2.00 | 0.600 ± 0.100 |")
+    assert "sparse (trees) against zoo:ppo: pgd, ε 0.1, Γ 5, Γ_test 5; 3 adversary seed(s) (0, 1, 2)" in table
+    # the oracle (not causal) is the scale; the causal rule is not
+    assert "Mean CR 0.700 = 0.78 × the hindsight oracle's 0.90." in table and "timed oracle" not in table
+    other = _attack_run(tmp_path / "fgsm", 3, 0.5, 0.6, pg="fgsm")
+    unfinished = _attack_run(tmp_path / "unfinished", 4, 0.5, 0.6)
+    (unfinished / "metrics.json").unlink()
+    errors = [([runs[0], other], "differ in more than the seed (pg)"),
+              ([runs[0], runs[0]], "repeat an adversary seed"),
+              ([runs[0], unfinished], "has not finished (no metrics.json): rerun its attack command"),
+              ([runs[0], tmp_path], "is neither an adversarial-training run folder")]  # fmt: skip
+    for given, message in errors:
+        assert main(["report", *map(str, given)]) == 2
+        err = capsys.readouterr().err
+        assert message in err and len(err.strip().splitlines()) == 1
 
 
 @pytest.mark.parametrize(

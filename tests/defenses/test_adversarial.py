@@ -304,7 +304,7 @@ def test_the_seeds_report_gives_each_rounds_median_and_range_and_each_seeds_pair
     assert "over 2 training seed(s) (0, 4)" in seeds_table([a, later])
     _fake_run(tmp_path / "d", 3, {0: {"none": [], "timed": []}}, config="x: 2")
     errors = [([a, tmp_path / "d"], "differ in more than the seed"), ([a, a], "repeat a training seed"),
-              ([a, tmp_path], "not an adversarial-training run folder")]  # fmt: skip
+              ([a, tmp_path], "is neither an adversarial-training run folder")]  # fmt: skip
     for runs, message in errors:
         assert main(["report", *map(str, runs)]) == 2
         assert message in capsys.readouterr().err
