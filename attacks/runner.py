@@ -571,8 +571,8 @@ def seeds_table(runs: Sequence[Path]) -> str:
     aes = [r["metrics"]["AE"]["value"] for r in results]
     lines.append(f"| mean ± sd | {spread(crs)} | {np.mean(anas):.2f} | {spread(aes)} |" + " |" * len(names))
     first = results[0]
-    learns = make_attack(first["attack"]).learns and "recipe" in configs[0]
-    recipe = f" ({configs[0]['recipe']})" if learns else ""
+    # a paper-recipe run's config.yaml has no recipe (AttackSettings.to_dict drops it)
+    recipe = f" ({configs[0].get('recipe', 'paper')})" if make_attack(first["attack"]).learns else ""
     lo, hi = first["seeds"]
     what = (f"{first['attack']}{recipe} against {first['victim']}: {first['pg']}, ε {first['epsilon']:g}, "
             f"Γ {first['budget']}, Γ_test {first['budget_test']}")  # fmt: skip

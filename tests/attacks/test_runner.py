@@ -9,7 +9,7 @@ from typing import Any
 import pytest
 import yaml
 
-from attacks.runner import make_attack, run_attack, train_adversary
+from attacks.runner import make_attack, run_attack, seeds_table, train_adversary
 from robustdrive.attack_settings import AttackSettings
 from robustdrive.cli import main
 from robustdrive.evaluation import EpisodeRecord
@@ -185,6 +185,11 @@ def test_the_seeds_report_gives_each_adversary_seed_a_row_and_their_mean_and_sd(
         assert main(["report", *map(str, given)]) == 2
         err = capsys.readouterr().err
         assert message in err and len(err.strip().splitlines()) == 1
+    # a paper-recipe run's config.yaml names no recipe; the report still does
+    paper = _attack_run(tmp_path / "paper", 5, 0.5, 0.6)
+    settings = yaml.safe_load((paper / "config.yaml").read_text())
+    (paper / "config.yaml").write_text(yaml.safe_dump({k: v for k, v in settings.items() if k != "recipe"}))
+    assert "sparse (paper) against zoo:ppo" in seeds_table([paper])
 
 
 @pytest.mark.parametrize(
