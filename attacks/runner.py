@@ -530,16 +530,16 @@ def seeds_table(runs: Sequence[Path]) -> str:
             raise ValueError(
                 f"{run} has not finished (no metrics.json): rerun its attack command to resume it"
             )
-        configs.append(dict(yaml.safe_load((run / "config.yaml").read_text())))
+        configs.append(AttackSettings.from_dict(yaml.safe_load((run / "config.yaml").read_text())))
         results.append(json.loads((run / "metrics.json").read_text()))
         table = json.loads((run / "compare.json").read_text()) if (run / "compare.json").is_file() else []
         compared.append({c["attack"]: c for c in table})
-    seeds = [int(c["seed"]) for c in configs]
+    seeds = [c.seed for c in configs]
     if len(set(seeds)) < len(seeds):
         raise ValueError(f"the runs repeat an adversary seed ({seeds}): give each seed's run once")
     for run, config in zip(runs[1:], configs[1:], strict=True):
-        differ = sorted(k for k in set(config) | set(configs[0])
-                        if k != "seed" and config.get(k) != configs[0].get(k))  # fmt: skip
+        differ = [f.name for f in dataclasses.fields(config)
+                  if f.name != "seed" and getattr(config, f.name) != getattr(configs[0], f.name)]  # fmt: skip
         if differ:
             raise ValueError(f"{run} and {runs[0]} differ in more than the seed ({', '.join(differ)}): "
                              "report runs of one attack")  # fmt: skip
@@ -571,8 +571,7 @@ def seeds_table(runs: Sequence[Path]) -> str:
     aes = [r["metrics"]["AE"]["value"] for r in results]
     lines.append(f"| mean ± sd | {spread(crs)} | {np.mean(anas):.2f} | {spread(aes)} |" + " |" * len(names))
     first = results[0]
-    # a paper-recipe run's config.yaml has no recipe (AttackSettings.to_dict drops it)
-    recipe = f" ({configs[0].get('recipe', 'paper')})" if make_attack(first["attack"]).learns else ""
+    recipe = f" ({configs[0].recipe})" if make_attack(first["attack"]).learns else ""
     lo, hi = first["seeds"]
     what = (f"{first['attack']}{recipe} against {first['victim']}: {first['pg']}, ε {first['epsilon']:g}, "
             f"Γ {first['budget']}, Γ_test {first['budget_test']}")  # fmt: skip
