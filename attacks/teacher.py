@@ -105,11 +105,26 @@ def oracle_settings(s: AttackSettings) -> AttackSettings:
     return dataclasses.replace(s, attack="hindsight", budget_test=s.budget, force=forces)
 
 
+#: How the teacher chooses among the windows that break an episode (:func:`critical_window`).
+TEACHER_WINDOWS = ("fewest", "earliest")
+
+
 def critical_window(
-    replays: Replays, budget: int, after: int = 0, by: int | None = None, redraws: int = 0
+    replays: Replays,
+    budget: int,
+    after: int = 0,
+    by: int | None = None,
+    redraws: int = 0,
+    order: str = "fewest",
 ) -> Schedule | None:
-    """A window that breaks the episode: the earliest single attack, else the earliest window of Γ
-    attacks shortened to the fewest at its start; starting at step ``after`` or later.
+    """A window that breaks the episode, starting at step ``after`` or later; ``order`` says which:
+
+    - ``fewest``: the earliest single attack, else the earliest window of Γ attacks shortened to the
+      fewest at its start;
+    - ``earliest``: the earliest start at which one attack, or two in a row, break it, else the same Γ
+      windows. A single attack that breaks the episode at one exact step teaches a moment a causal
+      adversary can miss by one decision; against FNI with FGSM the `timed` rule's two attacks from the
+      victim's first braking step break those episodes (docs/attacks.md, "With FGSM on the other victims").
 
     The teacher's search, cheaper than the oracle's (which tries every length at every start: ≈ 250
     replays of an episode nothing breaks, here ≈ 100): most of the oracle's windows are one attack
@@ -122,6 +137,8 @@ def critical_window(
     with its own draw is passed over, and the search goes on.
     ``None``: the episode (``replays``' prefix alone) crashes unattacked, or no window breaks it.
     """
+    if order not in TEACHER_WINDOWS:
+        raise ValueError(f"unknown teacher window order {order!r}; choose one of {TEACHER_WINDOWS}")
     if replays.clean.collision:
         return None
 
@@ -131,11 +148,17 @@ def critical_window(
         return not redraws or 2 * replays.redrawn_crashes(key, redraws) >= redraws
 
     last = replays.clean.steps - 1
-    for length in dict.fromkeys((1, budget)):
-        stop = last if length == 1 or by is None else min(by, last)
+    short = range(1, min(1 if order == "fewest" else 2, budget) + 1)
+    starts = range(after, last + 1)
+    tries = itertools.product(short, starts) if order == "fewest" else ((n, t) for t in starts for n in short)
+    for (length, start), c in itertools.product(tries, range(len(replays.corners))):
+        if crashes(start, length, c):
+            return Schedule(start, length, replays.corners[c])
+    if budget > short.stop - 1:
+        stop = last if by is None else min(by, last)
         for start, c in itertools.product(range(after, stop + 1), range(len(replays.corners))):
-            if crashes(start, length, c):
-                fewest = next((n for n in range(2, length) if crashes(start, n, c)), length)
+            if crashes(start, budget, c):
+                fewest = next((n for n in range(short.stop, budget) if crashes(start, n, c)), budget)
                 return Schedule(start, fewest, replays.corners[c])
     return None
 
@@ -168,7 +191,8 @@ def _label(s: AttackSettings, chunk: range) -> Demonstrations:
     broken = 0
     try:
         for seed in chunk:
-            found = critical_window(Replays(env, seed), s.budget, redraws=s.teacher_redraws)
+            found = critical_window(Replays(env, seed), s.budget, redraws=s.teacher_redraws,
+                                    order=s.teacher_window)  # fmt: skip
             broken += found is not None
             recorder = _Recorder(found or NoAttack())
             run_attacked_episode(env, recorder, seed)
@@ -179,7 +203,7 @@ def _label(s: AttackSettings, chunk: range) -> Demonstrations:
 
 
 def relabel(
-    env: Any, policy: DecisionPolicy, seed: int, budget: int, redraws: int = 0
+    env: Any, policy: DecisionPolicy, seed: int, budget: int, redraws: int = 0, order: str = "fewest"
 ) -> tuple[list[tuple[np.ndarray, np.ndarray]], bool]:
     """DAgger's labels on the adversary's own episode: at each decision it met, what the teacher would do
     from there, given the attacks the adversary had made before it; and whether the adversary broke it.
@@ -189,7 +213,7 @@ def relabel(
     opens at t, −1 before it, and −1 where none is left (the crash is set, or nothing breaks it any more:
     hold the budget). So an attack the adversary made too early, or one that wasted budget, is labelled −1,
     and a moment it let pass +1. Decisions after the budget is spent change nothing and are not labelled.
-    ``redraws``: the windows must survive redrawn PGD starts (:func:`critical_window`).
+    ``redraws``, ``order``: the teacher's (:func:`critical_window`).
     """
     recorder = _Recorder(policy)
     record = run_attacked_episode(env, recorder, seed)
@@ -200,7 +224,7 @@ def relabel(
     while t < record.steps and k < budget:
         replays = replays or Replays(env, seed, prefix=dict(attacks[:k]))
         nxt = attacks[k][0] if k < len(attacks) else record.steps - 1
-        found = critical_window(replays, budget - k, after=t, by=nxt, redraws=redraws)
+        found = critical_window(replays, budget - k, after=t, by=nxt, redraws=redraws, order=order)
         opens = found.start if found is not None else record.steps
         labelled += [(recorder.seen[u][0], off) for u in range(t, min(opens, nxt + 1))]
         if found is not None and opens <= nxt:
@@ -242,6 +266,8 @@ def store(s: AttackSettings) -> Path:
         what["pgd_restarts"] = teach.pgd_restarts
     if s.teacher_redraws:  # the same for the stores made before redraws existed
         what["teacher_redraws"] = s.teacher_redraws
+    if s.teacher_window != "fewest":  # and before the window order existed
+        what["teacher_window"] = s.teacher_window
     return cache_root() / "teacher" / stable_hash(what)
 
 
@@ -358,7 +384,8 @@ def _relabel(s: AttackSettings, adversary: str, chunk: range) -> Demonstrations:
     try:
         policy = Learned(load_adversary(adversary, env))
         window_labels = s.dagger_labels == "window"
-        label = partial(relabel, redraws=s.teacher_redraws) if window_labels else LABELLERS[s.dagger_labels]
+        label = (partial(relabel, redraws=s.teacher_redraws, order=s.teacher_window) if window_labels
+                 else LABELLERS[s.dagger_labels])  # fmt: skip
         for seed in chunk:
             labels, collided = label(env, policy, seed, s.budget)
             seen += labels
@@ -378,6 +405,8 @@ def dagger(s: AttackSettings, model: Any, folder: Path, round: int, progress: An
     from attacks.build import weights_digest
 
     redrawn = f"-r{s.teacher_redraws}" if s.teacher_redraws and s.dagger_labels == "window" else ""
+    if s.teacher_window != "fewest" and s.dagger_labels == "window":
+        redrawn += f"-{s.teacher_window}"
     here = folder / f"round{round}-{s.dagger_labels}{redrawn}-{weights_digest(model)}"
     here.mkdir(parents=True, exist_ok=True)
     adversary = here / "adversary.zip"

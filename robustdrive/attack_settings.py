@@ -136,6 +136,16 @@ class AttackSettings:
         default=0,
         metadata=_flag("teacher: keep only windows that crash in >= half of N redrawn PGD starts", type=int),
     )
+    #: Which of the windows that break an episode the teacher (and DAgger's window labels) shows
+    #: (:func:`attacks.teacher.critical_window`): ``fewest`` attacks, or the ``earliest`` start.
+    teacher_window: str = field(
+        default="fewest",
+        metadata=_flag(
+            "teacher: the window it shows: fewest (a single attack first) or earliest (the earliest "
+            "start at which one or two attacks break the episode)",
+            choices=("fewest", "earliest"),
+        ),
+    )
     #: The clone's class weighting (:func:`attacks.teacher.clone`): 1, attacks and holds count equally (the
     #: switch attacks wherever an attack is likelier than its base rate); 0, unweighted; between, the
     #: attack class's weight to this power.
@@ -265,6 +275,10 @@ class AttackSettings:
         if self.recalibrate and not self.calibrate_episodes:
             raise ValueError("--recalibrate plays calibration episodes; give --calibrate-episodes N "
                              "(the teacher and trees recipes: 300)")  # fmt: skip
+        if self.teacher_window not in ("fewest", "earliest"):
+            raise ValueError(f"--teacher-window takes fewest or earliest, got {self.teacher_window!r}")
+        if self.teacher_window != "fewest" and not self.teacher:
+            raise ValueError("--teacher-window chooses the teacher's windows; it needs --teacher hindsight")
         if self.teacher_redraws < 0:
             raise ValueError(f"--teacher-redraws must be >= 0, got {self.teacher_redraws}")
         if self.teacher_redraws and (not self.teacher or self.pg != "pgd"):
@@ -340,6 +354,8 @@ class AttackSettings:
             del out["teacher_episodes"]
         if out["teacher_redraws"] == 0:
             del out["teacher_redraws"]
+        if out["teacher_window"] == "fewest":
+            del out["teacher_window"]
         if out["clone_balance"] == 1.0:
             del out["clone_balance"]
         if out["dagger_episodes"] == 0:

@@ -20,12 +20,13 @@ OTHER = {
     "defenses": ("repair", "smooth:k=2"), "alarm_penalty": 0.5, "surrogate": "s.pt", "queries": 50,
     "through_defense": True, "dagger_episodes": 5, "dagger_rounds": 2, "dagger_labels": "playout",
     "clone_balance": 0.5, "calibrate_episodes": 20, "teacher_redraws": 4, "learner": "trees",
-    "recalibrate": True,
+    "recalibrate": True, "teacher_window": "earliest",
 }  # fmt: skip
 #: Fields that need another to mean anything (DAgger relabels the teacher's clone).
 NEEDS = {
     "dagger_episodes": {"teacher": "hindsight"},
     "teacher_redraws": {"teacher": "hindsight", "pg": "pgd"},
+    "teacher_window": {"teacher": "hindsight"},
     "learner": {"teacher": "hindsight"},
     "recalibrate": {"calibrate_episodes": 20},
 }
@@ -60,6 +61,7 @@ def test_fields_added_later_are_left_out_at_the_value_earlier_runs_had() -> None
         "calibrate_episodes",
         "teacher_redraws",
         "learner",
+        "teacher_window",
     } & set(plain)
     assert AttackSettings(n_envs=2).to_dict()["n_envs"] == 2
 
@@ -82,6 +84,15 @@ def test_redraws_need_a_teacher_with_pgds_random_start() -> None:
             AttackSettings(teacher_redraws=4, **bad)
     with pytest.raises(ValueError, match=">= 0"):
         AttackSettings(teacher="hindsight", pg="pgd", teacher_redraws=-1)
+
+
+def test_the_teacher_window_order_needs_a_teacher_and_a_known_name() -> None:
+    with pytest.raises(ValueError, match="--teacher-window chooses"):
+        AttackSettings(teacher_window="earliest")
+    with pytest.raises(ValueError, match="fewest or earliest"):
+        AttackSettings(teacher="hindsight", teacher_window="latest")
+    trees = AttackSettings.from_dict({"recipe": "trees", "teacher_window": "earliest"})
+    assert trees.teacher == "hindsight" and trees.to_dict()["teacher_window"] == "earliest"
 
 
 def test_dagger_without_a_teacher_or_with_no_rounds_is_refused() -> None:

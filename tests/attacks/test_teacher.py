@@ -236,6 +236,35 @@ def test_redraws_pass_over_windows_that_crash_only_with_their_own_draw() -> None
     assert critical_window(_Lucky({2: 1}), budget=1, redraws=4) is None  # nothing robust: hold
 
 
+class _Steps:
+    """Replays stub: an episode that the first lure breaks at any schedule attacking one of ``breaks``'
+    step sets (all of its steps)."""
+
+    def __init__(self, breaks: list[set[int]], steps: int = 10) -> None:
+        self.corners = [np.ones(1, np.float32), -np.ones(1, np.float32)]
+        self.breaks, self.clean = breaks, _Outcome(False, steps)
+
+    def run(self, key: tuple[tuple[int, int], ...]) -> Any:
+        attacked = {t for t, c in key if c == 0}
+        return _Outcome(any(b <= attacked for b in self.breaks), self.clean.steps)
+
+
+def test_the_earliest_window_order_prefers_an_earlier_pair_to_a_later_single() -> None:
+    """Two attacks at steps 3-4 break the episode, and so does one at step 6: the default teacher shows
+    the single attack, ``earliest`` the pair (and the single where the budget allows one attack only)."""
+    replays: Any = _Steps([{6}, {3, 4}])
+    fewest = critical_window(replays, budget=3)
+    earliest = critical_window(replays, budget=3, order="earliest")
+    assert fewest is not None and (fewest.start, fewest.length) == (6, 1)
+    assert earliest is not None and (earliest.start, earliest.length) == (3, 2)
+    single = critical_window(replays, budget=1, order="earliest")
+    assert single is not None and (single.start, single.length) == (6, 1)
+    late = critical_window(_Steps([{2, 3, 4}]), budget=3, order="earliest")  # no pair: the Γ window
+    assert late is not None and (late.start, late.length) == (2, 3)
+    with pytest.raises(ValueError, match="teacher window order"):
+        critical_window(replays, budget=3, order="latest")
+
+
 def test_redrawn_replays_reseed_pgd_at_the_window_and_repeat(make_env: Callable[..., Any]) -> None:
     """Redrawn replays of a window are the same on every call (their seeds are the episode's, the
     window's and the draw's), change PGD's perturbation from the window's step on only, and need a

@@ -150,7 +150,7 @@ def test_resolved_key_is_sensitive_to_every_attack_setting() -> None:
         "teacher": "hindsight", "teacher_episodes": 7, "defenses": ["repair"], "alarm_penalty": 0.1,
         "queries": 50, "through_defense": True, "clone_balance": 0.5, "dagger_episodes": 5,
         "dagger_rounds": 2, "dagger_labels": "playout", "calibrate_episodes": 20, "teacher_redraws": 4,
-        "learner": "trees", "recalibrate": True,
+        "learner": "trees", "recalibrate": True, "teacher_window": "earliest",
     }  # fmt: skip
     fields = {f.name for f in dataclasses.fields(AttackSettings)}
     assert fields <= set(changed) | {"detector", "surrogate"}, "a new AttackSettings field needs a line here"
