@@ -67,7 +67,10 @@ regulariser:
   steps: 200
   batch_size: 256
   learning_rate: 0.0003
-  every: 512
+  # Off-policy victims: env steps between two regulariser runs (PPO's: every rollout of 2,048). 512 (the
+  # setting until session 43) takes twice the hardening time for the same hardening at eps = 0.02
+  # (zoo:sac, 3 seeds; docs/adversarial-training.md, "Cost").
+  every: 2048
 evaluation:
   episodes: 100
   # Clean driving always comes first; each learned attacker is trained afresh against the round's victim.

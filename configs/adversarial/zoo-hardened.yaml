@@ -6,3 +6,5 @@
 base: timed
 epsilon: 0.02
 rounds: 1
+# The shipped zoo:*-hardened were built at this cadence, before the default became 2,048.
+regulariser: {every: 512}

@@ -435,7 +435,10 @@ def test_baseline_configs_change_only_what_they_name() -> None:
     assert load_loop_config("noise", rounds=1).rounds == 1
     hardened = load_loop_config("zoo-hardened")  # the zoo's *-hardened victims: the rule at eps 0.02
     assert (hardened.adversary["attack"], hardened.epsilon, hardened.rounds) == ("timed", 0.02, 1)
-    assert hardened.regulariser == ours.regulariser and hardened.evaluation == ours.evaluation
+    # ... at the regulariser's cadence the shipped ones were built at, before the default's
+    assert hardened.regulariser == {**ours.regulariser, "every": 512}
+    assert hardened.evaluation == ours.evaluation
+    assert ours.regulariser["every"] == 2048
 
 
 def test_an_unknown_config_lists_every_packaged_one() -> None:
