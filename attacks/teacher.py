@@ -39,7 +39,7 @@ import numpy as np
 from attacks.hindsight import Hindsight, Replays, corners, window
 from attacks.policies import DecisionPolicy, Learned, NoAttack, Schedule, run_attacked_episode
 from robustdrive import seeds
-from robustdrive.attack_settings import AttackSettings
+from robustdrive.attack_settings import TEACHER_WINDOWS, AttackSettings
 from robustdrive.evaluation.parallel import map_parallel
 from robustdrive.io import atomic_write
 
@@ -105,10 +105,6 @@ def oracle_settings(s: AttackSettings) -> AttackSettings:
     return dataclasses.replace(s, attack="hindsight", budget_test=s.budget, force=forces)
 
 
-#: How the teacher chooses among the windows that break an episode (:func:`critical_window`).
-TEACHER_WINDOWS = ("fewest", "earliest")
-
-
 def critical_window(
     replays: Replays,
     budget: int,
@@ -148,17 +144,19 @@ def critical_window(
         return not redraws or 2 * replays.redrawn_crashes(key, redraws) >= redraws
 
     last = replays.clean.steps - 1
-    short = range(1, min(1 if order == "fewest" else 2, budget) + 1)
+    longest = min(1 if order == "fewest" else 2, budget)  # the short windows, tried before any of Γ
     starts = range(after, last + 1)
-    tries = itertools.product(short, starts) if order == "fewest" else ((n, t) for t in starts for n in short)
+    tries = [(n, t) for t in starts for n in range(1, longest + 1)]  # by start: "earliest"
+    if order == "fewest":
+        tries.sort()  # by length, then start
     for (length, start), c in itertools.product(tries, range(len(replays.corners))):
         if crashes(start, length, c):
             return Schedule(start, length, replays.corners[c])
-    if budget > short.stop - 1:
+    if budget > longest:
         stop = last if by is None else min(by, last)
         for start, c in itertools.product(range(after, stop + 1), range(len(replays.corners))):
             if crashes(start, budget, c):
-                fewest = next((n for n in range(short.stop, budget) if crashes(start, n, c)), budget)
+                fewest = next((n for n in range(longest + 1, budget) if crashes(start, n, c)), budget)
                 return Schedule(start, fewest, replays.corners[c])
     return None
 

@@ -35,6 +35,8 @@ def key_value(pair: str) -> tuple[str, Any]:
 TEACHER_EPISODES = 200
 #: DAgger's labellers (``--dagger-labels``; :data:`attacks.teacher.LABELLERS`).
 DAGGER_LABELS = ("window", "playout")
+#: Which window the teacher shows where several break an episode (:func:`attacks.teacher.critical_window`).
+TEACHER_WINDOWS = ("fewest", "earliest")
 #: The adversary's models (:attr:`AttackSettings.learner`).
 LEARNERS = ("ppo", "trees")
 
@@ -143,7 +145,7 @@ class AttackSettings:
         metadata=_flag(
             "teacher: the window it shows: fewest (a single attack first) or earliest (the earliest "
             "start at which one or two attacks break the episode)",
-            choices=("fewest", "earliest"),
+            choices=TEACHER_WINDOWS,
         ),
     )
     #: The clone's class weighting (:func:`attacks.teacher.clone`): 1, attacks and holds count equally (the
@@ -275,8 +277,8 @@ class AttackSettings:
         if self.recalibrate and not self.calibrate_episodes:
             raise ValueError("--recalibrate plays calibration episodes; give --calibrate-episodes N "
                              "(the teacher and trees recipes: 300)")  # fmt: skip
-        if self.teacher_window not in ("fewest", "earliest"):
-            raise ValueError(f"--teacher-window takes fewest or earliest, got {self.teacher_window!r}")
+        if self.teacher_window not in TEACHER_WINDOWS:
+            raise ValueError(f"--teacher-window takes one of {TEACHER_WINDOWS}, got {self.teacher_window!r}")
         if self.teacher_window != "fewest" and not self.teacher:
             raise ValueError("--teacher-window chooses the teacher's windows; it needs --teacher hindsight")
         if self.teacher_redraws < 0:

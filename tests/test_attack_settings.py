@@ -89,7 +89,7 @@ def test_redraws_need_a_teacher_with_pgds_random_start() -> None:
 def test_the_teacher_window_order_needs_a_teacher_and_a_known_name() -> None:
     with pytest.raises(ValueError, match="--teacher-window chooses"):
         AttackSettings(teacher_window="earliest")
-    with pytest.raises(ValueError, match="fewest or earliest"):
+    with pytest.raises(ValueError, match="--teacher-window takes one of"):
         AttackSettings(teacher="hindsight", teacher_window="latest")
     trees = AttackSettings.from_dict({"recipe": "trees", "teacher_window": "earliest"})
     assert trees.teacher == "hindsight" and trees.to_dict()["teacher_window"] == "earliest"
