@@ -142,10 +142,11 @@ def test_a_killed_run_stops_like_an_interrupted_one_and_keeps_its_chunks(tmp_pat
     cmd = [sys.executable, "-m", "robustdrive.cli", "attack", "--victim", "zoo:ppo-paper", "--attack",
            "timed", "--episodes", "400", "--workers", "2", "--compare", "--out", str(out)]  # fmt: skip
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    finished = "[0-9]*.json"  # a chunk's name; its temporary file while written is hidden (".000000-…json")
     deadline = time.time() + 120
-    while not list((out / "records").glob("*.json")) and time.time() < deadline:  # a chunk finished
+    while not list((out / "records").glob(finished)) and time.time() < deadline:
         time.sleep(0.2)
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130 and "interrupted" in err and "Traceback" not in err
-    assert list((out / "records").glob("*.json"))  # what was finished is kept
+    assert list((out / "records").glob(finished))  # what was finished is kept
