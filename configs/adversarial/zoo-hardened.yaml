@@ -6,5 +6,7 @@
 base: timed
 epsilon: 0.02
 rounds: 1
-# The shipped zoo:*-hardened were built at this cadence, before the default became 2,048.
+# The shipped zoo:*-hardened were built at this cadence and with FNI's every-step updates, before the
+# defaults became 2,048 and two steps.
 regulariser: {every: 512}
+finetune: {fni: {train_freq: 1}}

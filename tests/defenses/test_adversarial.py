@@ -437,8 +437,9 @@ def test_baseline_configs_change_only_what_they_name() -> None:
     assert (hardened.adversary["attack"], hardened.epsilon, hardened.rounds) == ("timed", 0.02, 1)
     # ... at the regulariser's cadence the shipped ones were built at, before the default's
     assert hardened.regulariser == {**ours.regulariser, "every": 512}
+    assert hardened.finetune == {**ours.finetune, "fni": {**ours.finetune["fni"], "train_freq": 1}}
     assert hardened.evaluation == ours.evaluation
-    assert ours.regulariser["every"] == 2048
+    assert ours.regulariser["every"] == 2048 and ours.finetune["fni"]["train_freq"] == 2
 
 
 def test_an_unknown_config_lists_every_packaged_one() -> None:
