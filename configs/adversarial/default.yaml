@@ -47,9 +47,9 @@ finetune:
   fni:
     <<: *entropy
     bc_weight: 1.0
-    # One update every two vectorised steps (SAC's and TD3's: every step): FNI's update, with the fear's
-    # imagined rollouts, costs twice SAC's; at half of them the loop takes 34 min instead of 53 and hardens
-    # as much at eps = 0.02 (3 seeds; docs/adversarial-training.md, "Cost").
+    # One update every two vectorised steps (SAC's and TD3's: every step): with the fear's imagined
+    # rollouts FNI's hardening takes twice SAC's; at half the updates the loop takes 34 min instead of 53
+    # and hardens as much at eps = 0.02 (3 seeds; docs/adversarial-training.md, "Cost").
     train_freq: 2
     ensemble_size: 5
     model_lr: 0.001
