@@ -488,8 +488,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="robustdrive",
         description="Find the few moments at which a deep-RL driving policy can be pushed into a crash "
-        "(a real SUMO left turn), and measure the attack. "
-        "Start with: robustdrive attack --victim zoo:ppo-paper",
+        "(a real SUMO left turn), measure the attack, and harden the policy against it. "
+        "Start with: robustdrive env-check, then robustdrive attack --victim zoo:ppo "
+        "(the README's main job, about 25 minutes on 2 cores).",
     )
     parser.add_argument("--version", action="version", version=f"robustdrive {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
