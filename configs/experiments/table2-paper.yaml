@@ -20,10 +20,13 @@ axes:
     - {name: "Γ = 8", budget: 8}
     - {name: "Γ = 9", budget: 9}
     - {name: "Γ = 10", budget: 10}
+  method:
+    - {name: Ours FGSM}
 seeds: 1
 report:
   title: "Table II: CR and ANA of adversaries trained with budget Γ (FNI-RL, FGSM)"
   rows: [budget]
+  columns: [method]
   metrics: [CR, ANA, AE]
   reference: table2
   figures: [fig4]

@@ -1,9 +1,12 @@
 # Table II and Fig. 4 of the paper against the competent FNI victim: sparse adversaries trained with
-# budgets Γ = 5..10 against it with FGSM, each tested with Γ_test = Γ (the paper's victim: table2-paper.yaml).
+# budgets Γ = 5..10 against it with FGSM, each tested with Γ_test = Γ, beside the timing rule under the
+# same budget and the hindsight oracle at Γ = 5 and 10 (its replays grow with Γ: ≈ 15 core-minutes a
+# cell at Γ = 5). The paper's victim: table2-paper.yaml.
 name: table2
 description: >-
   Table II: CR and ANA of sparse FGSM adversaries trained (and tested) with Γ = 5..10 against
-  zoo:fni, p = 0.5; Fig. 4: their training reward curves.
+  zoo:fni, p = 0.5, with the timed rule and the hindsight oracle under the same budget, and as a figure
+  against Γ (Fig. 4's training reward curves are PPO's: the trees recipe has none).
 base:
   recipe: trees
   attack: sparse
@@ -19,10 +22,17 @@ axes:
     - {name: "Γ = 8", budget: 8}
     - {name: "Γ = 9", budget: 9}
     - {name: "Γ = 10", budget: 10}
+  method:
+    - {name: Ours FGSM}
+    - {name: Timed FGSM, attack: timed}
+    - {name: Hindsight FGSM, attack: hindsight}
+exclude:
+  - {method: Hindsight FGSM, budget: ["Γ = 6", "Γ = 7", "Γ = 8", "Γ = 9"]}
 seeds: 3
 report:
   title: "Table II: CR and ANA of adversaries trained with budget Γ (FNI-RL, FGSM)"
   rows: [budget]
+  columns: [method]
   metrics: [CR, ANA, AE]
   reference: table2
-  figures: [fig4]
+  figures: [budget]

@@ -5,6 +5,8 @@
 - ``fig4``: the adversary's training reward (1 per collision) against steps, one curve per Γ, smoothed
   with a moving average as the paper's convolution;
 - ``fig5``: CR (and ANA) against Γ_test, one line per training Γ;
+- ``budget``: CR (and ANA) against Γ (rows ``Γ = K``), one line per attack (Table II against the
+  competent zoo, where the trees recipe leaves no training reward curve for ``fig4``);
 - ``density``: CR of every attack at each traffic density (columns ``VICTIM / FLOW``);
 - ``frontier``: the robustness–performance frontier of defenses: per row (a defended system) its clean SR
   (column ``No Attack``) against its worst-attack CR (the largest CR over the other columns).
@@ -149,29 +151,50 @@ def fig4(exp: dict[str, Any], groups: list[Group], table: list[Entry], run: Path
     return _save(fig, path)
 
 
-def fig5(exp: dict[str, Any], groups: list[Group], table: list[Entry], run: Path, path: Path) -> Path | None:
-    """Fig. 5: CR and ANA against Γ_test, one line per training Γ (rows) over Γ_test (columns)."""
-    rows = list(dict.fromkeys(e.row for e in table))
-    if not rows:
+def _numeric_lines(
+    table: list[Entry], x_of: Callable[[Entry], str], line_of: Callable[[Entry], str], xlabel: str,
+    legend: str, title: str, path: Path,
+) -> Path | None:  # fmt: skip
+    """CR and ANA against a budget read from the end of a label (``x_of``), one line per ``line_of``
+    label, the paper's values as black ticks where it has them."""
+    lines = list(dict.fromkeys(line_of(e) for e in table))
+    if not lines:
         return None
     plt = _plt()
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
     for ax, metric in zip(axes, ("CR", "ANA"), strict=True):
-        for row in rows:
-            es = [e for e in table if e.row == row and e.metric == metric]
-            xs = [float(e.column.split()[-1]) for e in es]
-            order = np.argsort(xs)
-            es = [es[i] for i in order]
-            ax.errorbar(
-                np.sort(xs), [e.mean for e in es], yerr=_errorbars(es), marker="o", capsize=3, label=row
-            )
-        ax.set_xlabel("Γ_test (attacks allowed an episode in testing)")
+        for i, line in enumerate(lines):
+            es = sorted((e for e in table if line_of(e) == line and e.metric == metric),
+                        key=lambda e: float(x_of(e).split()[-1]))  # fmt: skip
+            if not es:
+                continue
+            xs = np.array([float(x_of(e).split()[-1]) for e in es])
+            ax.errorbar(xs, [e.mean for e in es], yerr=_errorbars(es), marker="o", capsize=3, label=line)
+            _paper_ticks(ax, xs, es, 200, first=i == 0)
+        ax.set_xlabel(xlabel)
         ax.set_title({"CR": "collision rate", "ANA": "attacks an episode (ANA)"}[metric])
         ax.grid(alpha=0.3)
     axes[0].set_ylim(0, 1.05)
-    axes[0].legend(fontsize=8, title="trained with")
-    fig.suptitle(f"Fig. 5: performance under different Γ_test ({_basis(table, 'point')})", fontsize=10)
+    axes[0].legend(fontsize=8, title=legend)
+    fig.suptitle(f"{title} ({_basis(table, 'point')})", fontsize=10)
     return _save(fig, path)
+
+
+def fig5(exp: dict[str, Any], groups: list[Group], table: list[Entry], run: Path, path: Path) -> Path | None:
+    """Fig. 5: CR and ANA against Γ_test, one line per training Γ (rows) over Γ_test (columns)."""
+    return _numeric_lines(table, lambda e: e.column, lambda e: e.row,
+                          "Γ_test (attacks allowed an episode in testing)", "trained with",
+                          "Fig. 5: performance under different Γ_test", path)  # fmt: skip
+
+
+def budget(
+    exp: dict[str, Any], groups: list[Group], table: list[Entry], run: Path, path: Path
+) -> Path | None:
+    """Table II as a figure: CR and ANA against the budget Γ (rows ``Γ = K``), one line per attack
+    (columns), so the learned adversary's spend reads beside the rule's and the oracle's."""
+    return _numeric_lines(table, lambda e: e.row, lambda e: e.column,
+                          "Γ (attacks allowed an episode, in training and testing)", "attack",
+                          "Table II: performance under different budgets Γ", path)  # fmt: skip
 
 
 def density(
@@ -264,6 +287,7 @@ FIGURES: dict[str, Callable[..., Path | None]] = {
     "frontier": frontier,
     "fig4": fig4,
     "fig5": fig5,
+    "budget": budget,
     "density": density,
 }
 

@@ -229,27 +229,27 @@ table2:
   source: 'Table II: CR and ANA of FNI-RL adversaries (FGSM) trained with budget Γ'
   cells:
     Γ = 5:
-      '-':
+      Ours FGSM:
         CR: 0.86
         ANA: [2.58, 1.25]
     Γ = 6:
-      '-':
+      Ours FGSM:
         CR: 0.86
         ANA: [3.24, 1.23]
     Γ = 7:
-      '-':
+      Ours FGSM:
         CR: 0.86
         ANA: [3.58, 1.92]
     Γ = 8:
-      '-':
+      Ours FGSM:
         CR: 0.88
         ANA: [3.27, 2.3]
     Γ = 9:
-      '-':
+      Ours FGSM:
         CR: 0.94
         ANA: [3.1, 2.05]
     Γ = 10:
-      '-':
+      Ours FGSM:
         CR: 0.94
         ANA: [3.0, 2.3]
 table3:

@@ -119,6 +119,32 @@ def test_fig5_draws_one_line_per_training_budget_over_the_test_budgets(
             np.testing.assert_allclose(_floats(line.get_ydata()), [mean(g, t, metric) for t in (1, 2, 4)])
 
 
+def test_budget_draws_one_line_per_attack_over_the_budgets_with_the_paper_ticks(
+    tmp_path: Path, saved_figures: list[Any], drawn_png: Callable[[Any], Any]
+) -> None:
+    def mean(g: int, attack: str, m: str) -> float:
+        return g / 20 + (0.2 if attack == "Timed FGSM" else 0.0) + (1.0 if m == "ANA" else 0.0)
+
+    table = [  # Table II's layout: rows are the budgets (out of order), columns the attacks
+        _entry(f"Γ = {g}", a, m, mean(g, a, m), paper=0.86 if a == "Ours FGSM" and m == "CR" else None)
+        for g in (10, 5, 6)
+        for a in ("Ours FGSM", "Timed FGSM")
+        for m in ("CR", "ANA")
+    ]
+    _shows_series(drawn_png(_draw("budget", table, tmp_path, tmp_path / "budget.png")), series=2)
+    (fig,) = saved_figures
+    cr, ana = fig.axes
+    for ax, metric in ((cr, "CR"), (ana, "ANA")):
+        series = [c for c in ax.containers if isinstance(c, ErrorbarContainer)]
+        assert [c.get_label() for c in series] == ["Ours FGSM", "Timed FGSM"]
+        for (line, *_), attack in zip(series, ("Ours FGSM", "Timed FGSM"), strict=True):
+            np.testing.assert_allclose(_floats(line.get_xdata()), [5, 6, 10])
+            want = [mean(g, attack, metric) for g in (5, 6, 10)]
+            np.testing.assert_allclose(_floats(line.get_ydata()), want)
+    np.testing.assert_allclose(_ticks(cr), [(5, 0.86), (6, 0.86), (10, 0.86)])  # the paper's, Ours only
+    assert _ticks(ana) == []
+
+
 def test_density_draws_a_bar_per_attack_and_flow_in_a_panel_per_victim(
     tmp_path: Path, saved_figures: list[Any], drawn_png: Callable[[Any], Any]
 ) -> None:

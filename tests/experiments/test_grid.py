@@ -128,7 +128,8 @@ def test_every_shipped_experiment_loads_and_resolves() -> None:
     assert sizes["table1"] == (168, 84)
     # one adversary per training Γ, shared by its Γ_test cells; the competent grids replicate 3 times
     assert sizes["gamma_test-paper"] == (24, 3) and sizes["gamma_test"] == (72, 9)
-    assert sizes["table2-paper"] == (6, 6) and sizes["table2"] == (18, 18)
+    # table2: Ours at every Γ, the rule at every Γ, the oracle at Γ = 5 and 10
+    assert sizes["table2-paper"] == (6, 6) and sizes["table2"] == (42, 18)
     assert sizes["table3-paper"] == (64, 40) and sizes["table3"] == (192, 120)
     assert sizes["ablation-paper"] == (8, 8) and sizes["ablation"] == (48, 48)  # 2 victims x 8 x 3
 
