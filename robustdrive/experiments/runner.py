@@ -116,6 +116,22 @@ def _worker_setup() -> None:
     torch.set_num_threads(1)
 
 
+#: Each training's and cell's own progress lines, in its folder: a worker has no terminal, and one job
+#: (a teacher store's labels) can take most of an hour.
+JOB_LOG = "progress.log"
+
+
+def _job_log(folder: Path) -> Callable[[str], None]:
+    """Appends a job's progress lines, timestamped, to ``folder/progress.log`` (``tail -f`` it)."""
+
+    def say(message: str) -> None:
+        folder.mkdir(parents=True, exist_ok=True)
+        with (folder / JOB_LOG).open("a") as fh:
+            fh.write(f"{time.strftime('%Y-%m-%d %H:%M:%S')} {message}\n")
+
+    return say
+
+
 def run_job(job: Job) -> dict[str, Any]:
     """Do one job (in a worker process or a Ray task); returns what it cost."""
     _worker_setup()
@@ -123,6 +139,7 @@ def run_job(job: Job) -> dict[str, Any]:
 
     s = job.settings
     folder = Path(job.folder)
+    say = _job_log(folder)
     detect = job.detect
     t0 = time.perf_counter()
     if _pipeline("attack").needs_preparing(s) or s.detector == defense.OWN_DETECTOR:
@@ -131,13 +148,13 @@ def run_job(job: Job) -> dict[str, Any]:
         folder.mkdir(parents=True, exist_ok=True)
         config = {**s.to_dict(), "victim_sha256": job.victim_sha256}
         atomic_write_text(folder / "config.yaml", yaml.safe_dump(config, sort_keys=False))
-        _pipeline("attack").train_adversary(s, folder)
+        _pipeline("attack").train_adversary(s, folder, progress=say)
         return {"kind": "train", "key": job.key, "seconds": time.perf_counter() - t0}
     if job.kind == "fit":
         _pipeline("detect").prepare(s, Path(job.detect_root), detect)
         return {"kind": "fit", "key": job.key, "seconds": time.perf_counter() - t0}
     adversary = Path(job.adversary) if job.adversary else None
-    outcome = _pipeline("attack").run_attack(s, folder, workers=1, adversary=adversary)
+    outcome = _pipeline("attack").run_attack(s, folder, workers=1, adversary=adversary, progress=say)
     if _detects(detect, s.attack):
         result = _pipeline("detect").measure(s, outcome.records, Path(job.detect_root), detect)
         atomic_write_text(folder / "detection.json", json.dumps(result, indent=1))
@@ -321,7 +338,8 @@ def run_benchmark(
     fits = sum(j.kind in ("fit", "prepare") for j in trainings)
     say(f"{exp.name}: {total} cells ({finished} finished), {len(trainings) - fits} adversaries to train, "
         + (f"{fits} detector sets to fit, " if fits else "") +
-        f"{len(evaluations)} cells to evaluate, executor {executor} with {workers} workers")  # fmt: skip
+        f"{len(evaluations)} cells to evaluate, executor {executor} with {workers} workers; each job's "
+        f"progress: {JOB_LOG} in its folder under {store}/ or {out / 'cells'}/")  # fmt: skip
     jobs_total = len(trainings) + len(evaluations)
     cost_total = sum(j.cost for j in (*trainings, *evaluations))
     state = {"jobs": 0, "cost": 0.0, "cells": finished}

@@ -67,6 +67,14 @@ def test_a_rerun_skips_every_finished_cell(reference: tuple[Path, dict[str, Any]
     assert _results(run) == results
 
 
+def test_each_training_logs_its_progress_in_its_folder(reference: tuple[Path, dict[str, Any]]) -> None:
+    run, _ = reference
+    (log,) = run.glob("adversaries/*/progress.log")  # the one learned cell's adversary
+    lines = log.read_text().splitlines()
+    assert lines and all(line[:4].isdigit() for line in lines)  # each line timestamped
+    assert any("adversary step 60/64" in line for line in lines)  # a line a sixth of its 64 steps
+
+
 def test_resume_inside_a_cell_reuses_its_finished_episodes(
     reference: tuple[Path, dict[str, Any]], tmp_path: Path
 ) -> None:
