@@ -8,7 +8,6 @@ description: >-
   zoo:fni, p = 0.5, with the timed rule and the hindsight oracle under the same budget, and as a figure
   against Γ (Fig. 4's training reward curves are PPO's: the trees recipe has none).
 base:
-  recipe: trees
   attack: sparse
   victim: "zoo:fni"
   pg: fgsm
@@ -23,7 +22,7 @@ axes:
     - {name: "Γ = 9", budget: 9}
     - {name: "Γ = 10", budget: 10}
   method:
-    - {name: Ours FGSM}
+    - {name: Ours FGSM, recipe: trees}
     - {name: Timed FGSM, attack: timed}
     - {name: Hindsight FGSM, attack: hindsight}
 exclude:
