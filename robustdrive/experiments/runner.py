@@ -44,6 +44,13 @@ EXECUTORS = ("local", "ray")
 FIT_FIELDS = ("victim", "victim_sha256", "env", "scenario", "eval_seed", "episodes")
 
 
+#: Env steps of one played episode, and of one the hindsight oracle searches (its window replays, a
+#: teacher store's or an oracle cell's: ≈ 2,100 measured on the FGSM stores, ≈ 3,500 for DAgger's),
+#: for the ETA.
+EPISODE_STEPS = 20
+LABELLED_STEPS = 2_500
+
+
 @dataclass(frozen=True)
 class Job:
     """One unit of work for an executor: train an adversary, fit a victim's detectors, evaluate a cell."""
@@ -63,13 +70,17 @@ class Job:
 
     @property
     def cost(self) -> float:
-        """A rough cost in env steps, for the ETA (training steps, or episodes × a typical length)."""
+        """A rough cost in env steps, for the ETA: training steps, the oracle's labelled episodes (a
+        teacher store's, counted for every training that uses it, though a store is labelled once) and
+        DAgger's, and played episodes (evaluations, calibrations, fits)."""
+        s = self.settings
         if self.kind == "train":
-            return float(self.settings.timesteps)
+            labelled = (s.teacher_episodes + s.dagger_episodes * s.dagger_rounds) if s.teacher else 0
+            return float(s.timesteps + LABELLED_STEPS * labelled + EPISODE_STEPS * s.calibrate_episodes)
         if self.kind in ("fit", "prepare"):
             detect = self.detect
-            return 20.0 * (detect.fit_episodes + detect.calibration_episodes + self.settings.episodes)
-        return 20.0 * float(self.settings.episodes)
+            return EPISODE_STEPS * (detect.fit_episodes + detect.calibration_episodes + s.episodes)
+        return (EPISODE_STEPS if _attack(s.attack).causal else LABELLED_STEPS) * float(s.episodes)
 
 
 def resolve(cell: Cell, digests: dict[str, str]) -> Cell:

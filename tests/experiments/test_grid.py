@@ -134,6 +134,15 @@ def test_every_shipped_experiment_loads_and_resolves() -> None:
     assert sizes["ablation-paper"] == (8, 8) and sizes["ablation"] == (48, 48)  # 2 victims x 8 x 3
 
 
+def test_the_eta_counts_the_oracles_replays() -> None:
+    """A trees training costs its labelled episodes (it takes no PPO step); an oracle cell its searches."""
+    _, trainings, evaluations = plan(Experiment.load(CONFIGS / "table2.yaml"), Path("/nonexistent"))
+    trees = next(j for j in trainings if j.settings.budget == 5)
+    assert trees.settings.timesteps == 0 and trees.cost >= 400 * 2_000  # the 400-episode teacher store
+    cost = {j.settings.attack: j.cost for j in evaluations if j.settings.budget == 5}
+    assert cost["hindsight"] > 50 * cost["timed"] and cost["timed"] == cost["sparse"] == 20 * 100
+
+
 def test_cache_key_is_stable_and_ignores_key_order() -> None:
     assert cache_key({"a": 1, "b": [1, 2]}) == cache_key({"b": [1, 2], "a": 1})
     # A fixed value: a change here silently orphans every stored result, so it must be deliberate.
