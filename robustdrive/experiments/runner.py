@@ -213,6 +213,10 @@ def plan(
         s = attack_settings(cell.settings)
         adversary = None
         learns = _attack(s.attack).learns
+        try:
+            registry.load(registry.PERTURBATIONS, s.pg)  # an unknown generator fails before anything runs
+        except ValueError as exc:
+            raise ValueError(f"cell {cell.labels}: {exc}") from None
         if learns:
             folder = store / cell.train_key
             adversary = str(folder / "adversary.zip")

@@ -219,8 +219,10 @@ def test_malformed_experiments_fail_with_the_fix(data: dict[str, Any], message: 
         Experiment.from_dict(data)
 
 
-def test_unknown_attack_setting_names_the_cell(tmp_path: Path) -> None:
+@pytest.mark.parametrize(("variant", "named"), [({"epsilonn": 0.1}, "epsilonn"), ({"pg": "fgsn"}, "fgsn")])
+def test_unknown_attack_setting_names_the_cell(tmp_path: Path, variant: dict[str, Any], named: str) -> None:
     path = tmp_path / "e.yaml"
-    path.write_text(yaml.safe_dump({"name": "e", "axes": {"m": [{"name": "bad", "epsilonn": 0.1}]}}))
-    with pytest.raises(ValueError, match=r"cell \{'m': 'bad'\}.*epsilonn"):
+    path.write_text(yaml.safe_dump({"name": "e", "axes": {"m": [{"name": "bad", **variant}]}}))
+    with pytest.raises(ValueError, match=rf"cell \{{'m': 'bad'\}}.*{named}"):
         plan(Experiment.load(path), tmp_path / "out")
+    assert not (tmp_path / "out").exists()  # before anything is written
