@@ -1,7 +1,7 @@
 # Table II and Fig. 4 of the paper against the competent FNI victim: sparse adversaries trained with
 # budgets Γ = 5..10 against it with FGSM, each tested with Γ_test = Γ, beside the timing rule under the
-# same budget and the hindsight oracle at Γ = 5 and 10 (its replays grow with Γ: ≈ 15 core-minutes a
-# cell at Γ = 5). The paper's victim: table2-paper.yaml.
+# same budget and the hindsight oracle (on replicate 0's episodes only: it learns nothing, and its
+# replays cost ≈ 15 core-minutes a cell at Γ = 5, more as Γ grows). The paper's victim: table2-paper.yaml.
 name: table2
 description: >-
   Table II: CR and ANA of sparse FGSM adversaries trained (and tested) with Γ = 5..10 against
@@ -24,9 +24,7 @@ axes:
   method:
     - {name: Ours FGSM, recipe: trees}
     - {name: Timed FGSM, attack: timed}
-    - {name: Hindsight FGSM, attack: hindsight}
-exclude:
-  - {method: Hindsight FGSM, budget: ["Γ = 6", "Γ = 7", "Γ = 8", "Γ = 9"]}
+    - {name: Hindsight FGSM, attack: hindsight, replicates: 1}
 seeds: 3
 report:
   title: "Table II: CR and ANA of adversaries trained with budget Γ (FNI-RL, FGSM)"

@@ -145,7 +145,7 @@ def markdown(exp: dict[str, Any], table: list[Entry], pending: int) -> str:
     metrics = list(spec.get("metrics") or [])
     by = {(e.row, e.column, e.metric): e for e in table}
     finished = {(e.row, e.column) for e in table} | _excluded(exp, rows, cols)
-    col_labels = [c for c in _order(exp, cols) if any(k[1] == c for k in by)]
+    col_labels = [c for c in _order(exp, cols) if any(k[1] == c for k in by)] or _order(exp, cols)
     has_paper = any(e.paper is not None for e in table)
     head = [" / ".join(rows) or "", "metric"]
     for c in col_labels:
@@ -156,7 +156,8 @@ def markdown(exp: dict[str, Any], table: list[Entry], pending: int) -> str:
         lines += [str(exp["description"]).strip(), ""]
     lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in _order(exp, rows):
-        shown = [m for m in metrics if any((r, c, m) in by for c in col_labels)]
+        # a row with nothing finished yet shows every metric pending (…), not nothing
+        shown = [m for m in metrics if any((r, c, m) in by for c in col_labels)] or list(metrics)
         for i, metric in enumerate(shown):
             line = [r if i == 0 else "", metric]  # the row's label on its first line shown
             for c in col_labels:
@@ -167,7 +168,7 @@ def markdown(exp: dict[str, Any], table: list[Entry], pending: int) -> str:
                     line.append(e.paper_text(digits) if e else "")
             lines.append("| " + " | ".join(line) + " |")
     n = sorted({(e.replicates, e.episodes) for e in table if e.metric not in PER_STEP})
-    basis = ", ".join(f"{rep} replicate(s), {eps} episodes" for rep, eps in n)
+    basis = ", ".join(f"{rep} replicate(s), {eps} episodes" for rep, eps in n) or "no finished cell yet"
     steps = sorted({e.metric for e in table if e.metric in PER_STEP})
     if steps:
         basis += f" ({', '.join(steps)}: over the steps of those episodes)"

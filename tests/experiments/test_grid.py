@@ -79,6 +79,9 @@ def test_an_excluded_combination_is_not_run_and_reads_not_applicable_in_the_repo
     assert "| a | CR | … | 0.50 [0.40, 0.60] |" in table  # a / m: not finished yet
     assert "| b | CR | 0.50 [0.40, 0.60] | – |" in table  # b / n: excluded
     assert "excludes" in table
+    nothing = markdown(raw, [], pending=3)  # a grid just started: every cell pending, none hidden
+    assert "| a | SR | … | … |" in nothing and "| b | SR | … | – |" in nothing
+    assert "Rests on: no finished cell yet." in nothing
 
 
 def test_each_system_meets_its_worst_attack_paired_against_the_baselines() -> None:
@@ -128,7 +131,7 @@ def test_every_shipped_experiment_loads_and_resolves() -> None:
     assert sizes["table1"] == (168, 84)
     # one adversary per training Γ, shared by its Γ_test cells; the competent grids replicate 3 times
     assert sizes["gamma_test-paper"] == (24, 3) and sizes["gamma_test"] == (72, 9)
-    # table2: Ours at every Γ, the rule at every Γ, the oracle at Γ = 5 and 10
+    # table2: Ours and the rule at every Γ on 3 replicates, the oracle at every Γ on one
     assert sizes["table2-paper"] == (6, 6) and sizes["table2"] == (42, 18)
     assert sizes["table3-paper"] == (64, 40) and sizes["table3"] == (192, 120)
     assert sizes["ablation-paper"] == (8, 8) and sizes["ablation"] == (48, 48)  # 2 victims x 8 x 3
