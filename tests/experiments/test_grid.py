@@ -130,10 +130,12 @@ def test_every_shipped_experiment_loads_and_resolves() -> None:
     # 4 victims x 14 methods x 3 replicates; AMA, UA x2, sparse x2 with each recipe learn
     assert sizes["table1"] == (168, 84)
     # one adversary per training Γ, shared by its Γ_test cells; the competent grids replicate 3 times
-    assert sizes["gamma_test-paper"] == (24, 3) and sizes["gamma_test"] == (72, 9)
+    # gamma_test: 3 trained Γ x 8 Γ_test x 3 replicates, the rule on 3 and the oracle on 1, untrained
+    assert sizes["gamma_test-paper"] == (24, 3) and sizes["gamma_test"] == (104, 9)
     # table2: Ours and the rule at every Γ on 3 replicates, the oracle at every Γ on one
     assert sizes["table2-paper"] == (6, 6) and sizes["table2"] == (42, 18)
-    assert sizes["table3-paper"] == (64, 40) and sizes["table3"] == (192, 120)
+    # table3: 4 victims x 2 flows x (10 methods x 3 replicates + the oracle on 1)
+    assert sizes["table3-paper"] == (64, 40) and sizes["table3"] == (248, 120)
     assert sizes["ablation-paper"] == (8, 8) and sizes["ablation"] == (48, 48)  # 2 victims x 8 x 3
 
 
