@@ -6,7 +6,8 @@ description: >-
   Ablations of the sparse PGD adversary (8 restarts, ε = 0.1, Γ = 5) against zoo:ppo and zoo:sac,
   p = 0.5: the paper's recipe, the strong (PPO) recipe, the oracle's labels cloned into PPO (teacher),
   and the trees recipe whole, without DAgger, without the switch's calibration, and on fewer labelled
-  episodes (the smallest teacher budget).
+  episodes (the smallest teacher budget), beside the timed rule with the same PGD (the oracle, ≈ 80
+  core-minutes a cell with PGD8, is in docs/attacks.md: 0.91 on PPO, 0.93 on SAC).
 base:
   attack: sparse
   pg: pgd
@@ -28,6 +29,7 @@ axes:
     - {name: "trees, no calibration", calibrate_episodes: 0}
     - {name: "trees, 100 labelled episodes", teacher_episodes: 100}
     - {name: "trees, 200 labelled episodes", teacher_episodes: 200}
+    - {name: "timed rule", attack: timed}
 seeds: 3
 report:
   title: "Ablations of the trees recipe"

@@ -136,7 +136,8 @@ def test_every_shipped_experiment_loads_and_resolves() -> None:
     assert sizes["table2-paper"] == (6, 6) and sizes["table2"] == (42, 18)
     # table3: 4 victims x 2 flows x (10 methods x 3 replicates + the oracle on 1)
     assert sizes["table3-paper"] == (64, 40) and sizes["table3"] == (248, 120)
-    assert sizes["ablation-paper"] == (8, 8) and sizes["ablation"] == (48, 48)  # 2 victims x 8 x 3
+    # ablation: 2 victims x 9 variants x 3 replicates; the rule learns nothing
+    assert sizes["ablation-paper"] == (8, 8) and sizes["ablation"] == (54, 48)
 
 
 def test_the_eta_counts_the_oracles_replays() -> None:
