@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import os
-from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from collections import deque
+from collections.abc import Callable, Iterable, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from functools import partial
 from multiprocessing import get_context
 from typing import Any, TypeVar
@@ -48,23 +49,36 @@ def map_parallel(
     fn: Callable[[T], R],
     items: Sequence[T],
     workers: int,
-    on_result: Callable[[T, R], None],
+    on_result: Callable[[T, R], Iterable[T] | None],
 ) -> None:
     """``fn`` on every item: here for one worker, else in a forkserver pool (one SUMO a process).
 
     ``fn`` must be picklable (a module-level function, or a ``functools.partial`` of one);
     ``on_result(item, result)`` runs in this process as each item finishes, so results are saved as
-    they come and an interrupted run loses only the items in flight.
+    they come and an interrupted run loses only the items in flight. It may return follow-up items (work
+    that needed this one's result, e.g. the cells of a trained adversary): they run next, before the
+    items still queued. At most ``workers`` items are in flight.
     """
-    if workers <= 1 or len(items) <= 1:
-        for item in items:
-            on_result(item, fn(item))
+    queue = deque(items)
+
+    def follow(item: T, result: R) -> None:
+        queue.extendleft(reversed(list(on_result(item, result) or ())))
+
+    while queue and (workers <= 1 or len(queue) == 1):  # one item at a time: no pool to start
+        item = queue.popleft()
+        follow(item, fn(item))
+    if not queue:
         return
     pool = ProcessPoolExecutor(max_workers=workers, mp_context=get_context("forkserver"))
+    running: dict[Future[R], T] = {}
     try:
-        futures = {pool.submit(fn, item): item for item in items}
-        for fut in as_completed(futures):
-            on_result(futures[fut], fut.result())
+        while queue or running:
+            while queue and len(running) < workers:
+                item = queue.popleft()
+                running[pool.submit(fn, item)] = item
+            finished, _ = wait(running, return_when=FIRST_COMPLETED)
+            for fut in finished:
+                follow(running.pop(fut), fut.result())
     except BaseException:
         # An interrupt waits neither for the queued items nor for those in flight (a rerun redoes them):
         # left running, the workers would go on after this process has gone.

@@ -21,7 +21,8 @@ import json
 import logging
 import os
 import time
-from collections.abc import Callable, Sequence
+from collections import deque
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, cast
@@ -281,13 +282,13 @@ def execute(
     workers: int,
     executor: str = "local",
     ray_address: str | None = None,
-    on_done: Callable[[Job, dict[str, Any]], None] | None = None,
+    on_done: Callable[[Job, dict[str, Any]], Iterable[Job] | None] | None = None,
 ) -> None:
-    """Run jobs on the local process pool or on Ray; ``on_done`` runs here as each finishes."""
+    """Run jobs on the local process pool or on Ray; ``on_done`` runs here as each finishes, and the jobs it
+    returns (those that waited for this one) run next."""
 
-    def done(job: Job, result: dict[str, Any]) -> None:
-        if on_done:
-            on_done(job, result)
+    def done(job: Job, result: dict[str, Any]) -> Iterable[Job] | None:
+        return on_done(job, result) if on_done else None
 
     if executor == "local":
         from robustdrive.evaluation.parallel import map_parallel
@@ -300,9 +301,13 @@ def execute(
 
 
 def _execute_ray(
-    jobs: Sequence[Job], workers: int, address: str | None, done: Callable[[Job, dict[str, Any]], None]
+    jobs: Sequence[Job],
+    workers: int,
+    address: str | None,
+    done: Callable[[Job, dict[str, Any]], Iterable[Job] | None],
 ) -> None:
-    """Ray tasks, one CPU each: a local instance with ``workers`` CPUs, or the cluster at ``address``."""
+    """Ray tasks, one CPU each: a local instance with ``workers`` CPUs (as many jobs in flight, the
+    follow-ups first), or the cluster at ``address`` (every ready job submitted at once)."""
     try:
         import ray
     except ImportError:
@@ -318,11 +323,17 @@ def _execute_ray(
             ray.init(num_cpus=max(1, workers), **kwargs)
     try:
         task = ray.remote(num_cpus=1)(run_job)
-        pending = {task.remote(job): job for job in jobs}
-        while pending:
+        queue: deque[Job] = deque(jobs)
+        pending: dict[Any, Job] = {}
+        limit = float("inf") if address else max(1, workers)
+        while queue or pending:
+            while queue and len(pending) < limit:
+                job = queue.popleft()
+                pending[task.remote(job)] = job
             ready, _ = ray.wait(list(pending), num_returns=1)
             for ref in ready:
-                done(pending.pop(ref), ray.get(ref))
+                job = pending.pop(ref)
+                queue.extendleft(reversed(list(done(job, ray.get(ref)) or ())))
     finally:
         if started:
             ray.shutdown()
@@ -380,12 +391,30 @@ def run_benchmark(
         t1 = time.perf_counter()
         _prepared(job.settings, Path(job.detect_root), workers)
         on_done(job, {"kind": "prepare", "key": job.key, "seconds": time.perf_counter() - t1})
-    execute([j for j in trainings if j.kind == "train"], workers, executor, ray_address, on_done)
-    execute(evaluations, workers, executor, ray_address, on_done)
+    # A cell waits for its adversary's training only: it is evaluated as soon as that finishes (before the
+    # trainings still queued), so an interrupted grid keeps finished cells, not only trained adversaries.
+    training = [j for j in trainings if j.kind == "train"]
+    trained_here = {_adversary_of(j) for j in training}
+    waiting: dict[str, list[Job]] = {}
+    for job in evaluations:
+        if job.adversary in trained_here:
+            waiting.setdefault(job.adversary, []).append(job)
+
+    def then(job: Job, result: dict[str, Any]) -> list[Job]:
+        on_done(job, result)
+        return waiting.pop(_adversary_of(job), []) if job.kind == "train" else []
+
+    ready = [j for j in evaluations if j.adversary not in trained_here]
+    execute([*training, *ready], workers, executor, ray_address, then)
     atomic_write_text(out / "benchmark.json", json.dumps(
         {"seconds": time.perf_counter() - t0, "workers": workers, "executor": executor,
          "jobs": jobs_total, "cells": total}, indent=1))  # fmt: skip
     return cells
+
+
+def _adversary_of(job: Job) -> str:
+    """The adversary a training job writes (what its cells' ``adversary`` names)."""
+    return str(Path(job.folder) / "adversary.zip")
 
 
 def _duration(seconds: float) -> str:

@@ -41,3 +41,23 @@ def test_an_interrupt_stops_the_workers_in_flight(tmp_path: Path) -> None:
     while any(_alive(p) for p in pids) and time.time() < deadline:
         time.sleep(0.1)
     assert not any(_alive(p) for p in pids)
+
+
+def _square(item: int) -> int:
+    return item * item
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_follow_ups_run_before_the_items_still_queued(workers: int) -> None:
+    """What ``on_result`` returns (work that needed the item's result) runs before the items still queued."""
+    order: list[int] = []
+
+    def then(item: int, result: int) -> list[int]:
+        assert result == item * item
+        order.append(item)
+        return [item + 10] if item < 10 else []
+
+    map_parallel(_square, [1, 2, 3, 4], workers, then)
+    assert sorted(order) == [1, 2, 3, 4, 11, 12, 13, 14]  # in a pool, in the order the workers finish
+    if workers == 1:
+        assert order == [1, 11, 2, 12, 3, 13, 4, 14]

@@ -52,8 +52,14 @@ def _results(run: Path) -> dict[str, Any]:
 def reference(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, Any]]:
     """The tiny grid run once, uninterrupted, on the local executor."""
     run = tmp_path_factory.mktemp("reference")
-    cells = run_benchmark(Experiment.from_dict(TINY), run, workers=1)
+    lines: list[str] = []
+    cells = run_benchmark(Experiment.from_dict(TINY), run, workers=1, progress=lines.append)
     assert len(cells) == 3
+    # A cell is evaluated as soon as its adversary is trained, before the cells that were queued already.
+    done = [line.split("] ", 1)[1].split(" in ")[0] for line in lines[1:]]
+    assert done == ["trained the adversary of PPO / Ours FGSM (replicate 0)",
+                    "evaluated PPO / Ours FGSM (replicate 0)", "evaluated PPO / No Attack (replicate 0)",
+                    "evaluated PPO / RA FGSM (replicate 0)"]  # fmt: skip
     return run, _results(run)
 
 
