@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import csv
 from collections.abc import Callable
+from functools import partial
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -151,24 +152,29 @@ def fig4(exp: dict[str, Any], groups: list[Group], table: list[Entry], run: Path
     return _save(fig, path)
 
 
-def _numeric_lines(
-    table: list[Entry], x_of: Callable[[Entry], str], line_of: Callable[[Entry], str], xlabel: str,
-    legend: str, title: str, path: Path,
+def _against(
+    exp: dict[str, Any], groups: list[Group], table: list[Entry], run: Path, path: Path, *, along: str,
+    xlabel: str, legend: str, title: str,
 ) -> Path | None:  # fmt: skip
-    """CR and ANA against a budget read from the end of a label (``x_of``), one line per ``line_of``
-    label, the paper's values as black ticks where it has them."""
-    lines = list(dict.fromkeys(line_of(e) for e in table))
+    """CR and ANA against the number that ends each ``along`` label (``row`` or ``column``: ``Γ = 5``,
+    ``Γ_test = 2``), one line per label of the other, the paper's values as black ticks where it has them
+    (``fig5``: a line per training Γ over Γ_test; ``budget``: a line per attack over Γ)."""
+    other = "row" if along == "column" else "column"
+    lines = list(dict.fromkeys(getattr(e, other) for e in table))
     if not lines:
         return None
+
+    def x(e: Entry) -> float:
+        return float(getattr(e, along).split()[-1])
+
     plt = _plt()
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
     for ax, metric in zip(axes, ("CR", "ANA"), strict=True):
         for i, line in enumerate(lines):
-            es = sorted((e for e in table if line_of(e) == line and e.metric == metric),
-                        key=lambda e: float(x_of(e).split()[-1]))  # fmt: skip
+            es = sorted((e for e in table if getattr(e, other) == line and e.metric == metric), key=x)
             if not es:
                 continue
-            xs = np.array([float(x_of(e).split()[-1]) for e in es])
+            xs = np.array([x(e) for e in es])
             ax.errorbar(xs, [e.mean for e in es], yerr=_errorbars(es), marker="o", capsize=3, label=line)
             _paper_ticks(ax, xs, es, 200, first=i == 0)
         ax.set_xlabel(xlabel)
@@ -178,23 +184,6 @@ def _numeric_lines(
     axes[0].legend(fontsize=8, title=legend)
     fig.suptitle(f"{title} ({_basis(table, 'point')})", fontsize=10)
     return _save(fig, path)
-
-
-def fig5(exp: dict[str, Any], groups: list[Group], table: list[Entry], run: Path, path: Path) -> Path | None:
-    """Fig. 5: CR and ANA against Γ_test, one line per training Γ (rows) over Γ_test (columns)."""
-    return _numeric_lines(table, lambda e: e.column, lambda e: e.row,
-                          "Γ_test (attacks allowed an episode in testing)", "trained with",
-                          "Fig. 5: performance under different Γ_test", path)  # fmt: skip
-
-
-def budget(
-    exp: dict[str, Any], groups: list[Group], table: list[Entry], run: Path, path: Path
-) -> Path | None:
-    """Table II as a figure: CR and ANA against the budget Γ (rows ``Γ = K``), one line per attack
-    (columns), so the learned adversary's spend reads beside the rule's and the oracle's."""
-    return _numeric_lines(table, lambda e: e.row, lambda e: e.column,
-                          "Γ (attacks allowed an episode, in training and testing)", "attack",
-                          "Table II: performance under different budgets Γ", path)  # fmt: skip
 
 
 def density(
@@ -286,8 +275,20 @@ FIGURES: dict[str, Callable[..., Path | None]] = {
     "fig3": fig3,
     "frontier": frontier,
     "fig4": fig4,
-    "fig5": fig5,
-    "budget": budget,
+    "fig5": partial(
+        _against,
+        along="column",
+        xlabel="Γ_test (attacks allowed an episode in testing)",
+        legend="trained with",
+        title="Fig. 5: performance under different Γ_test",
+    ),
+    "budget": partial(
+        _against,
+        along="row",
+        xlabel="Γ (attacks allowed an episode, in training and testing)",
+        legend="attack",
+        title="Table II: performance under different budgets Γ",
+    ),
     "density": density,
 }
 

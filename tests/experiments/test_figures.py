@@ -55,6 +55,18 @@ def _ticks(ax: Any) -> list[tuple[float, float]]:
     return sorted((float(x), float(y)) for x, y in points)
 
 
+def _has_lines(fig: Any, want: dict[str, dict[int, tuple[float, float]]]) -> None:
+    """The CR and ANA panels draw one line per label of ``want``, in its order, through the points
+    ``{x: (CR, ANA)}`` in increasing x."""
+    for ax, k in zip(fig.axes, (0, 1), strict=True):
+        series = [c for c in ax.containers if isinstance(c, ErrorbarContainer)]
+        assert [c.get_label() for c in series] == list(want)
+        for (line, *_), points in zip(series, want.values(), strict=True):  # (data line, caps, bars)
+            assert line.get_marker() == "o"
+            np.testing.assert_allclose(_floats(line.get_xdata()), sorted(points))
+            np.testing.assert_allclose(_floats(line.get_ydata()), [points[x][k] for x in sorted(points)])
+
+
 VICTIM_CR = {"PPO": 0.2, "SAC": 0.6}
 PGD_EXTRA = {"Ours FGSM": 0.0, "Ours PGD": 0.1}
 
@@ -109,14 +121,8 @@ def test_fig5_draws_one_line_per_training_budget_over_the_test_budgets(
     ]
     _shows_series(drawn_png(_draw("fig5", fig5, tmp_path, tmp_path / "fig5.png")), series=2)
     (fig,) = saved_figures
-    cr, ana = fig.axes
-    for ax, metric in ((cr, "CR"), (ana, "ANA")):
-        series = [c for c in ax.containers if isinstance(c, ErrorbarContainer)]
-        assert [c.get_label() for c in series] == ["Γ = 5", "Γ = 7"]
-        for (line, *_), g in zip(series, (5, 7), strict=True):  # (data line, caps, bars)
-            assert line.get_marker() == "o"
-            np.testing.assert_allclose(_floats(line.get_xdata()), [1, 2, 4])
-            np.testing.assert_allclose(_floats(line.get_ydata()), [mean(g, t, metric) for t in (1, 2, 4)])
+    lines = {f"Γ = {g}": {t: (mean(g, t, "CR"), mean(g, t, "ANA")) for t in (1, 2, 4)} for g in (5, 7)}
+    _has_lines(fig, lines)
 
 
 def test_budget_draws_one_line_per_attack_over_the_budgets_with_the_paper_ticks(
@@ -133,14 +139,9 @@ def test_budget_draws_one_line_per_attack_over_the_budgets_with_the_paper_ticks(
     ]
     _shows_series(drawn_png(_draw("budget", table, tmp_path, tmp_path / "budget.png")), series=2)
     (fig,) = saved_figures
+    attacks = ("Ours FGSM", "Timed FGSM")
+    _has_lines(fig, {a: {g: (mean(g, a, "CR"), mean(g, a, "ANA")) for g in (5, 6, 10)} for a in attacks})
     cr, ana = fig.axes
-    for ax, metric in ((cr, "CR"), (ana, "ANA")):
-        series = [c for c in ax.containers if isinstance(c, ErrorbarContainer)]
-        assert [c.get_label() for c in series] == ["Ours FGSM", "Timed FGSM"]
-        for (line, *_), attack in zip(series, ("Ours FGSM", "Timed FGSM"), strict=True):
-            np.testing.assert_allclose(_floats(line.get_xdata()), [5, 6, 10])
-            want = [mean(g, attack, metric) for g in (5, 6, 10)]
-            np.testing.assert_allclose(_floats(line.get_ydata()), want)
     np.testing.assert_allclose(_ticks(cr), [(5, 0.86), (6, 0.86), (10, 0.86)])  # the paper's, Ours only
     assert _ticks(ana) == []
 
