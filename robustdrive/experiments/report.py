@@ -30,6 +30,7 @@ from robustdrive.experiments.results import (
     Group,
     adversary_store,
     load_groups,
+    published,
     worst_entries,
     worst_skip,
 )
@@ -145,8 +146,9 @@ def markdown(exp: dict[str, Any], table: list[Entry], pending: int) -> str:
     metrics = list(spec.get("metrics") or [])
     by = {(e.row, e.column, e.metric): e for e in table}
     finished = {(e.row, e.column) for e in table} | _excluded(exp, rows, cols)
-    col_labels = [c for c in _order(exp, cols) if any(k[1] == c for k in by)] or _order(exp, cols)
-    has_paper = any(e.paper is not None for e in table)
+    col_labels = _order(exp, cols)  # a column with nothing finished yet shows its cells pending (…)
+    ref = reference(spec.get("reference"))
+    has_paper = bool(ref)
     head = [" / ".join(rows) or "", "metric"]
     for c in col_labels:
         name = "robustdrive" if c == SINGLE else c
@@ -164,8 +166,8 @@ def markdown(exp: dict[str, Any], table: list[Entry], pending: int) -> str:
                 e = by.get((r, c, metric))
                 digits = 2
                 line.append(e.text(digits) if e else "–" if (r, c) in finished else "…")
-                if has_paper:
-                    line.append(e.paper_text(digits) if e else "")
+                if has_paper:  # the published value, whether or not the cell has finished here
+                    line.append(e.paper_text(digits) if e else published(*_paper(ref, r, c, metric), digits))
             lines.append("| " + " | ".join(line) + " |")
     n = sorted({(e.replicates, e.episodes) for e in table if e.metric not in PER_STEP})
     basis = ", ".join(f"{rep} replicate(s), {eps} episodes" for rep, eps in n) or "no finished cell yet"

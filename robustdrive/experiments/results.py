@@ -42,10 +42,14 @@ class Entry:
 
     def paper_text(self, digits: int) -> str:
         """The published value as the paper prints it (``mean±sd`` for per-episode means)."""
-        if self.paper is None:
-            return ""
-        sd = f"±{self.paper_sd:.2f}" if self.paper_sd is not None else ""
-        return f"{self.paper:.{digits}f}{sd}"
+        return published(self.paper, self.paper_sd, digits)
+
+
+def published(value: float | None, sd: float | None, digits: int) -> str:
+    """A published value as the paper prints it (``mean±sd`` for per-episode means; none: empty)."""
+    if value is None:
+        return ""
+    return f"{value:.{digits}f}" + (f"±{sd:.2f}" if sd is not None else "")
 
 
 @dataclass(frozen=True)

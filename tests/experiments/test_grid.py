@@ -84,6 +84,15 @@ def test_an_excluded_combination_is_not_run_and_reads_not_applicable_in_the_repo
     assert "Rests on: no finished cell yet." in nothing
 
 
+def test_a_pending_cell_shows_the_published_value_beside_it() -> None:
+    exp = Experiment.load(CONFIGS / "table2.yaml")
+    raw = {**dataclasses.asdict(exp), "exclude": []}
+    table = markdown(raw, [], pending=42)
+    assert "| budget | metric | Ours FGSM | paper | Timed FGSM | paper | Hindsight FGSM | paper |" in table
+    assert "| Γ = 5 | CR | … | 0.86 | … |  | … |  |" in table  # the paper has the learned column only
+    assert "|  | ANA | … | 2.58±1.25 | … |  | … |  |" in table
+
+
 def test_each_system_meets_its_worst_attack_paired_against_the_baselines() -> None:
     """The worst attack is the one with the highest pooled CR; the margin pairs it episode by episode with
     the baseline system's worst on the seeds both ran (McNemar on the discordant ones)."""
