@@ -177,8 +177,10 @@ def _against(
             xs = np.array([x(e) for e in es])
             ax.errorbar(xs, [e.mean for e in es], yerr=_errorbars(es), marker="o", capsize=3, label=line)
             _paper_ticks(ax, xs, es, 200, first=i == 0)
+        ax.set_xticks(sorted({x(e) for e in table}))  # the budgets, whole numbers
         ax.set_xlabel(xlabel)
         ax.set_title({"CR": "collision rate", "ANA": "attacks an episode (ANA)"}[metric])
+        ax.set_ylim(bottom=0)
         ax.grid(alpha=0.3)
     axes[0].set_ylim(0, 1.05)
     axes[0].legend(fontsize=8, title=legend)
