@@ -405,7 +405,11 @@ def run_benchmark(
         return waiting.pop(_adversary_of(job), []) if job.kind == "train" else []
 
     ready = [j for j in evaluations if j.adversary not in trained_here]
-    execute([*training, *ready], workers, executor, ray_address, then)
+    # Played cells (a rule, an adversary trained by an earlier run: minutes) first, for results early;
+    # the oracle's searched cells (each as costly as a training) after the trainings.
+    played = [j for j in ready if _attack(j.settings.attack).causal]
+    searched = [j for j in ready if not _attack(j.settings.attack).causal]
+    execute([*played, *training, *searched], workers, executor, ray_address, then)
     atomic_write_text(out / "benchmark.json", json.dumps(
         {"seconds": time.perf_counter() - t0, "workers": workers, "executor": executor,
          "jobs": jobs_total, "cells": total}, indent=1))  # fmt: skip

@@ -55,11 +55,11 @@ def reference(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str,
     lines: list[str] = []
     cells = run_benchmark(Experiment.from_dict(TINY), run, workers=1, progress=lines.append)
     assert len(cells) == 3
-    # A cell is evaluated as soon as its adversary is trained, before the cells that were queued already.
+    # The cells that need no training first, then each training followed at once by its cells.
     done = [line.split("] ", 1)[1].split(" in ")[0] for line in lines[1:]]
-    assert done == ["trained the adversary of PPO / Ours FGSM (replicate 0)",
-                    "evaluated PPO / Ours FGSM (replicate 0)", "evaluated PPO / No Attack (replicate 0)",
-                    "evaluated PPO / RA FGSM (replicate 0)"]  # fmt: skip
+    assert done == ["evaluated PPO / No Attack (replicate 0)", "evaluated PPO / RA FGSM (replicate 0)",
+                    "trained the adversary of PPO / Ours FGSM (replicate 0)",
+                    "evaluated PPO / Ours FGSM (replicate 0)"]  # fmt: skip
     return run, _results(run)
 
 
