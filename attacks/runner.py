@@ -348,6 +348,16 @@ def prepare(s: AttackSettings, root: Path, workers: int = 1,
     return s
 
 
+def pending_labels(s: AttackSettings) -> tuple[str, int] | None:
+    """The teacher store a training of ``s`` labels into and how many of its episodes it still lacks
+    (``None``: no teacher), so that a grid's ETA counts a shared store's labels once, and a stored one not."""
+    if not s.teacher:
+        return None
+    from attacks import teacher
+
+    return str(teacher.store(s)), teacher.unlabelled(s)
+
+
 def needs_preparing(s: AttackSettings) -> bool:
     """Whether :func:`prepare` has anything to fit for ``s``."""
     return bool(s.defenses) or (s.pg == "surrogate" and s.surrogate is None)

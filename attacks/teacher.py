@@ -274,11 +274,11 @@ def _labelled(folder: Path, episodes: range, job: Callable[[range], Demonstratio
     """``job``'s labels of the seeds ``episodes`` in chunks over ``workers`` processes, each chunk kept in
     ``folder`` as it finishes (named by its seeds) and read back instead of relabelled."""
     folder.mkdir(parents=True, exist_ok=True)
-    chunks = [range(a, min(a + CHUNK, episodes.stop)) for a in range(episodes.start, episodes.stop, CHUNK)]
+    chunks = _chunks(episodes)
     parts: dict[int, Demonstrations] = {}
 
     def path(c: range) -> Path:
-        return folder / f"{c.start:07d}-{c.stop - 1:07d}.npz"
+        return _chunk_path(folder, c)
 
     todo = []
     for c in chunks:
@@ -299,10 +299,28 @@ def _labelled(folder: Path, episodes: range, job: Callable[[range], Demonstratio
     return Demonstrations.join([parts[k] for k in sorted(parts)])
 
 
+def _chunks(episodes: range) -> list[range]:
+    return [range(a, min(a + CHUNK, episodes.stop)) for a in range(episodes.start, episodes.stop, CHUNK)]
+
+
+def _chunk_path(folder: Path, c: range) -> Path:
+    return folder / f"{c.start:07d}-{c.stop - 1:07d}.npz"
+
+
+def _teacher_episodes(s: AttackSettings) -> range:
+    return range(seeds.TEACHER.start, seeds.TEACHER.at(0, s.teacher_episodes) + s.teacher_episodes)
+
+
 def demonstrations(s: AttackSettings, workers: int = 1, progress: Any = None) -> Demonstrations:
     """The teacher's labels of ``s.teacher_episodes`` episodes, resuming from (and kept in) :func:`store`."""
-    episodes = range(seeds.TEACHER.start, seeds.TEACHER.at(0, s.teacher_episodes) + s.teacher_episodes)
-    return label_episodes(s, episodes, store(s), workers, progress)
+    return label_episodes(s, _teacher_episodes(s), store(s), workers, progress)
+
+
+def unlabelled(s: AttackSettings) -> int:
+    """How many of the teacher's episodes for ``s`` its store does not hold yet (what a training will
+    label before it learns)."""
+    folder = store(s)
+    return sum(len(c) for c in _chunks(_teacher_episodes(s)) if not _chunk_path(folder, c).is_file())
 
 
 def label_episodes(s: AttackSettings, episodes: range, folder: Path, workers: int = 1, progress: Any = None,

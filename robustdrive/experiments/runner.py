@@ -68,15 +68,17 @@ class Job:
     detect_root: str = ""
     #: The hash of the victim checkpoint's bytes the settings were resolved against.
     victim_sha256: str = ""
+    #: Teacher episodes a training labels first (its store's missing ones; 0 where an earlier job of the
+    #: plan labels that store).
+    labels: int = 0
 
     @property
     def cost(self) -> float:
-        """A rough cost in env steps, for the ETA: training steps, the oracle's labelled episodes (a
-        teacher store's, counted for every training that uses it, though a store is labelled once) and
-        DAgger's, and played episodes (evaluations, calibrations, fits)."""
+        """A rough cost in env steps, for the ETA: training steps, the oracle's labelled episodes (the
+        teacher store's still missing, DAgger's), and played episodes (evaluations, calibrations, fits)."""
         s = self.settings
         if self.kind == "train":
-            labelled = (s.teacher_episodes + s.dagger_episodes * s.dagger_rounds) if s.teacher else 0
+            labelled = self.labels + (s.dagger_episodes * s.dagger_rounds if s.teacher else 0)
             return float(s.timesteps + LABELLED_STEPS * labelled + EPISODE_STEPS * s.calibrate_episodes)
         if self.kind in ("fit", "prepare"):
             detect = self.detect
@@ -205,6 +207,7 @@ def plan(
         resolved = resolve(cell, digests)
         cells.setdefault(resolved.key, resolved)
     trainings: dict[str, Job] = {}
+    stores: dict[str, str] = {}  # teacher store -> the training that labels it
     prepares: dict[str, Job] = {}
     evaluations: list[Job] = []
     detect_root = str(out / "detection")
@@ -222,9 +225,13 @@ def plan(
             folder = store / cell.train_key
             adversary = str(folder / "adversary.zip")
             if not Path(adversary).is_file() and cell.train_key not in trainings:
+                labels = 0
+                if (pending := _pipeline("attack").pending_labels(s)) is not None:
+                    store_path, missing = pending  # counted for the first training of this store only
+                    labels = missing if stores.setdefault(store_path, cell.train_key) == cell.train_key else 0
                 trainings[cell.train_key] = Job("train", cell.train_key, s, str(folder), label=_label(cell),
                                                 victim_sha256=cell.settings["victim_sha256"],
-                                                detect_root=detect_root)  # fmt: skip
+                                                detect_root=detect_root, labels=labels)  # fmt: skip
         folder = out / "cells" / cell.key
         if _pipeline("attack").needs_preparing(s) and (not (folder / "metrics.json").is_file() or learns):
             key = cache_key({**{k: cell.settings[k] for k in FIT_FIELDS}, "defenses": list(s.defenses),

@@ -9,6 +9,7 @@ from typing import Any
 import pytest
 import yaml
 
+from robustdrive import seeds
 from robustdrive.attack_settings import AttackSettings
 from robustdrive.experiments import Experiment, cache_key, expand
 from robustdrive.experiments.report import markdown
@@ -149,11 +150,22 @@ def test_every_shipped_experiment_loads_and_resolves() -> None:
     assert sizes["ablation-paper"] == (8, 8) and sizes["ablation"] == (54, 48)
 
 
-def test_the_eta_counts_the_oracles_replays() -> None:
-    """A trees training costs its labelled episodes (it takes no PPO step); an oracle cell its searches."""
-    _, trainings, evaluations = plan(Experiment.load(CONFIGS / "table2.yaml"), Path("/nonexistent"))
-    trees = next(j for j in trainings if j.settings.budget == 5)
-    assert trees.settings.timesteps == 0 and trees.cost >= 400 * 2_000  # the 400-episode teacher store
+def test_the_eta_counts_the_oracles_replays(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A trees training costs the labels its teacher store still lacks (it takes no PPO step), counted
+    for one of the trainings that share the store; an oracle cell costs its searches."""
+    from attacks.teacher import store
+
+    monkeypatch.setenv("ROBUSTDRIVE_CACHE", str(tmp_path))  # an empty cache: every store to label
+    exp = Experiment.load(CONFIGS / "table2.yaml")
+    _, trainings, evaluations = plan(exp, tmp_path / "out")
+    gamma5 = [j for j in trainings if j.settings.budget == 5]  # its 3 replicates share one store
+    assert [j.labels for j in gamma5] == [400, 0, 0] and gamma5[0].settings.timesteps == 0
+    assert gamma5[0].cost >= 400 * 2_000 > gamma5[1].cost
+    folder = store(gamma5[0].settings)
+    folder.mkdir(parents=True)
+    for start in range(seeds.TEACHER.start, seeds.TEACHER.start + 100, 10):  # 100 episodes labelled
+        (folder / f"{start:07d}-{start + 9:07d}.npz").touch()
+    assert [j.labels for j in plan(exp, tmp_path / "out")[1] if j.settings.budget == 5] == [300, 0, 0]
     cost = {j.settings.attack: j.cost for j in evaluations if j.settings.budget == 5}
     assert cost["hindsight"] > 50 * cost["timed"] and cost["timed"] == cost["sparse"] == 20 * 100
 
