@@ -60,7 +60,8 @@ class Job:
     key: str
     settings: AttackSettings
     folder: str
-    #: The trained adversary a cell is evaluated with (``None``: the attack does not learn).
+    #: The trained adversary a cell is evaluated with, or a training writes (``None``: the attack does not
+    #: learn).
     adversary: str | None = None
     label: str = ""
     #: Detectors scored on the cell (``fit``: fitted), in the store ``detect_root``.
@@ -229,9 +230,9 @@ def plan(
                 if (pending := _pipeline("attack").pending_labels(s)) is not None:
                     store_path, missing = pending  # counted for the first training of this store only
                     labels = missing if stores.setdefault(store_path, cell.train_key) == cell.train_key else 0
-                trainings[cell.train_key] = Job("train", cell.train_key, s, str(folder), label=_label(cell),
-                                                victim_sha256=cell.settings["victim_sha256"],
-                                                detect_root=detect_root, labels=labels)  # fmt: skip
+                trainings[cell.train_key] = Job("train", cell.train_key, s, str(folder), adversary,
+                                                label=_label(cell), detect_root=detect_root, labels=labels,
+                                                victim_sha256=cell.settings["victim_sha256"])  # fmt: skip
         folder = out / "cells" / cell.key
         if _pipeline("attack").needs_preparing(s) and (not (folder / "metrics.json").is_file() or learns):
             key = cache_key({**{k: cell.settings[k] for k in FIT_FIELDS}, "defenses": list(s.defenses),
@@ -401,15 +402,15 @@ def run_benchmark(
     # A cell waits for its adversary's training only: it is evaluated as soon as that finishes (before the
     # trainings still queued), so an interrupted grid keeps finished cells, not only trained adversaries.
     training = [j for j in trainings if j.kind == "train"]
-    trained_here = {_adversary_of(j) for j in training}
+    trained_here = {j.adversary for j in training}
     waiting: dict[str, list[Job]] = {}
     for job in evaluations:
-        if job.adversary in trained_here:
+        if job.adversary is not None and job.adversary in trained_here:
             waiting.setdefault(job.adversary, []).append(job)
 
     def then(job: Job, result: dict[str, Any]) -> list[Job]:
         on_done(job, result)
-        return waiting.pop(_adversary_of(job), []) if job.kind == "train" else []
+        return waiting.pop(job.adversary or "", []) if job.kind == "train" else []
 
     ready = [j for j in evaluations if j.adversary not in trained_here]
     # Played cells (a rule, an adversary trained by an earlier run: minutes) first, for results early;
@@ -421,11 +422,6 @@ def run_benchmark(
         {"seconds": time.perf_counter() - t0, "workers": workers, "executor": executor,
          "jobs": jobs_total, "cells": total}, indent=1))  # fmt: skip
     return cells
-
-
-def _adversary_of(job: Job) -> str:
-    """The adversary a training job writes (what its cells' ``adversary`` names)."""
-    return str(Path(job.folder) / "adversary.zip")
 
 
 def _duration(seconds: float) -> str:
