@@ -36,3 +36,14 @@ report:
   rows: [victim]
   columns: [variant]
   metrics: [SR, CR, ANA, AE]
+  # each recipe and ablation against the timing rule, McNemar's test on the same episodes
+  versus:
+    variant:
+      paper recipe: timed rule
+      strong recipe: timed rule
+      teacher recipe (PPO): timed rule
+      trees: timed rule
+      trees, no DAgger: timed rule
+      trees, no calibration: timed rule
+      trees, 100 labelled episodes: timed rule
+      trees, 200 labelled episodes: timed rule

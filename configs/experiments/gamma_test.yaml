@@ -36,3 +36,5 @@ report:
   columns: [budget_test]
   metrics: [CR, ANA, AE]
   figures: [fig5]
+  # "beats the rule" under each Γ_test: McNemar's test on the same episodes (the oracle's: replicate 0's)
+  versus: {budget: {"Γ = 5": Timed FGSM, "Γ = 7": Timed FGSM, "Γ = 10": Timed FGSM, Hindsight FGSM: Timed FGSM}}

@@ -43,3 +43,13 @@ report:
   metrics: [SR, CR, AS, AR, ANA, AE]
   reference: table1
   figures: [fig3]
+  # "beats the rule": each learned attack and oracle against the timing rule with its generator,
+  # McNemar's test on the same episodes
+  versus:
+    method:
+      Ours FGSM: Timed FGSM
+      Ours PGD: Timed PGD
+      Ours FGSM (paper recipe): Timed FGSM
+      Ours PGD (paper recipe): Timed PGD
+      Hindsight FGSM: Timed FGSM
+      Hindsight PGD: Timed PGD

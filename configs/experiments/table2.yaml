@@ -33,3 +33,5 @@ report:
   metrics: [CR, ANA, AE]
   reference: table2
   figures: [budget]
+  # "beats the rule": McNemar's test on the same episodes (the oracle's: replicate 0's)
+  versus: {method: {Ours FGSM: Timed FGSM, Hindsight FGSM: Timed FGSM}}

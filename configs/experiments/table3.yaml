@@ -40,3 +40,5 @@ report:
   metrics: [CR, ANA, AE]
   reference: table3
   figures: [density]
+  # "beats the rule": McNemar's test on the same episodes (the oracle's: replicate 0's)
+  versus: {method: {Ours FGSM: Timed FGSM, Ours PGD: Timed PGD, Hindsight FGSM: Timed FGSM}}

@@ -67,6 +67,25 @@ class ReportSpec:
     #: the same episodes: ``{baseline: {AXIS: LABEL}, skip: [COLUMN, ...]}`` (e.g. each defended system
     #: against the undefended one: baseline defense None, skipping No Attack).
     worst: Mapping[str, Any] | None = None
+    #: Paired tests of cells against their twins: ``{AXIS: {LABEL: AGAINST, ...}}``, each cell whose label
+    #: on AXIS is LABEL against the cell with AGAINST there and every other label the same, on the episodes
+    #: both ran (e.g. each learned attack against the `timed` rule: "beats the rule" as McNemar's test).
+    versus: Mapping[str, Mapping[str, str]] | None = None
+
+
+def _check_versus(versus: Any, labels: Mapping[str, set[str]], where: str) -> None:
+    """``report.versus`` maps one axis's labels to labels of the same axis."""
+    shape = f"{where}: 'versus' is a mapping {{AXIS: {{LABEL: AGAINST, ...}}}} of one axis's labels"
+    if not isinstance(versus, Mapping) or len(versus) != 1:
+        raise ValueError(shape)
+    ((axis, pairs),) = versus.items()
+    if axis not in labels:
+        raise ValueError(f"{where}: versus: {axis!r} is not one of the axes {sorted(labels)}")
+    if not isinstance(pairs, Mapping) or not pairs:
+        raise ValueError(shape)
+    for label in (*pairs, *pairs.values()):
+        if str(label) not in labels[axis]:
+            raise ValueError(f"{where}: versus: {axis!r}: {label!r} is not one of {sorted(labels[axis])}")
 
 
 def _check_worst(worst: Any, spec: ReportSpec, labels: Mapping[str, set[str]], where: str) -> None:
@@ -163,6 +182,8 @@ class Experiment:
                                          f"{known}")  # fmt: skip
         if spec.worst is not None:
             _check_worst(spec.worst, spec, labels, f"{where} report")
+        if spec.versus is not None:
+            _check_versus(spec.versus, labels, f"{where} report")
         return cls(
             name=str(data["name"]),
             description=str(data.get("description", "")),

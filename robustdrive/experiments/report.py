@@ -169,8 +169,7 @@ def markdown(exp: dict[str, Any], table: list[Entry], pending: int) -> str:
                 if has_paper:  # the published value, whether or not the cell has finished here
                     line.append(e.paper_text(digits) if e else published(*_paper(ref, r, c, metric), digits))
             lines.append("| " + " | ".join(line) + " |")
-    n = sorted({(e.replicates, e.episodes) for e in table if e.metric not in PER_STEP})
-    basis = ", ".join(f"{rep} replicate(s), {eps} episodes" for rep, eps in n) or "no finished cell yet"
+    basis = _rests_on([e for e in table if e.metric not in PER_STEP], col_labels)
     steps = sorted({e.metric for e in table if e.metric in PER_STEP})
     if steps:
         basis += f" ({', '.join(steps)}: over the steps of those episodes)"
@@ -187,6 +186,24 @@ def markdown(exp: dict[str, Any], table: list[Entry], pending: int) -> str:
             "combination)."
         )
     return "\n".join(lines) + "\n"
+
+
+def _rests_on(table: list[Entry], columns: list[str]) -> str:
+    """How many replicates and episodes the entries rest on: one figure if all cells share it, else each
+    column's (a grid whose oracle runs one replicate, or one still running, mixes them)."""
+
+    def basis(entries: list[Entry]) -> str:
+        n = sorted({(e.replicates, e.episodes) for e in entries})
+        reps = "–".join(str(x) for x in sorted({r for r, _ in n}))
+        eps = "–".join(str(x) for x in sorted({e for _, e in n}))
+        return f"{reps} replicate(s), {eps} episodes"
+
+    if not table:
+        return "no finished cell yet"
+    if len({(e.replicates, e.episodes) for e in table}) == 1:
+        return basis(table)
+    return "; ".join(f"{'robustdrive' if c == SINGLE else c}: {basis(mine)}" for c in columns
+                     if (mine := [e for e in table if e.column == c]))  # fmt: skip
 
 
 def worst_attacks(exp: dict[str, Any], groups: list[Group], table: list[Entry]) -> list[dict[str, Any]]:
@@ -221,6 +238,51 @@ def worst_attacks(exp: dict[str, Any], groups: list[Group], table: list[Entry]) 
                         margin=test.to_dict())  # fmt: skip
         out.append(item)
     return out
+
+
+def versus(exp: dict[str, Any], groups: list[Group]) -> list[dict[str, Any]]:
+    """``report.versus``'s paired tests: each named cell against its twin (one label changed), on the
+    episode seeds both ran, in the report's row and column order; a pair with a cell unfinished is left
+    out."""
+    spec = exp.get("report") or {}
+    pairs = spec.get("versus")
+    if not pairs:
+        return []
+    ((axis, against),) = pairs.items()
+    rows, cols = list(spec.get("rows") or []), list(spec.get("columns") or [])
+    cell = {tuple(sorted(g.labels.items())): g for g in groups}
+    out = []
+    for g in groups:
+        twin = against.get(g.labels[axis])
+        h = cell.get(tuple(sorted({**g.labels, axis: str(twin)}.items()))) if twin is not None else None
+        if h is None:
+            continue
+        mine, theirs = _by_seed(g.records), _by_seed(h.records)
+        common = sorted(set(mine) & set(theirs))
+        test = paired_test([mine[k] for k in common], [theirs[k] for k in common])
+        out.append({"row": _label(g.labels, rows), "column": _label(g.labels, cols), "against": str(twin),
+                    "CR": proportion(mine[k].collision for k in common).to_dict(),
+                    "against_CR": proportion(theirs[k].collision for k in common).to_dict(),
+                    "test": test.to_dict()})  # fmt: skip
+    order = {(r, c): i for i, (r, c) in enumerate(itertools.product(_order(exp, rows), _order(exp, cols)))}
+    return sorted(out, key=lambda it: order.get((it["row"], it["column"]), len(order)))
+
+
+def versus_markdown(items: list[dict[str, Any]]) -> str:
+    """The paired tests of ``report.versus``: CR against the twin's on the same episodes, the difference,
+    the discordant episodes and McNemar's p."""
+    if not items:
+        return ""
+    lines = ["", "### Paired on the same episodes (each cell against the one it is compared with)", "",
+             "| row | column | against | CR | its CR | difference | discordant | McNemar p |",
+             "|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    for it in items:
+        t, d = it["test"], it["test"]["diff"]
+        diff = f"{d['value']:+.2f} [{d['low']:+.2f}, {d['high']:+.2f}] (n {d['n']})"
+        lines.append(f"| {it['row']} | {it['column']} | {it['against']} | {it['CR']['value']:.2f} | "
+                     f"{it['against_CR']['value']:.2f} | {diff} | {t['only_a']} vs {t['only_b']} | "
+                     f"{t['p_value']:.2g} |")  # fmt: skip
+    return "\n".join(lines) + "\n"
 
 
 def _by_seed(records: list[EpisodeRecord]) -> dict[int, EpisodeRecord]:
@@ -281,7 +343,8 @@ def write_report(run: Path) -> list[Path]:
     table = entries(exp, groups)
     out = run / "report"
     worst = worst_attacks(exp, groups, table)
-    md = markdown(exp, table, pending) + worst_markdown(worst)
+    paired = versus(exp, groups)
+    md = markdown(exp, table, pending) + worst_markdown(worst) + versus_markdown(paired)
     cost = costs(groups, run)
     md += (
         f"\nCost: {cost['adversaries']} adversaries trained in {cost['train_seconds'] / 60:.1f} min, "
@@ -291,7 +354,8 @@ def write_report(run: Path) -> list[Path]:
     atomic_write_text(paths[0], md)
     atomic_write_text(paths[1], to_csv(table))
     atomic_write_text(paths[2], json.dumps({"experiment": exp["name"], "pending": pending, "cost": cost,
-                                            "entries": [e.__dict__ for e in table], "worst": worst},
+                                            "entries": [e.__dict__ for e in table], "worst": worst,
+                                            "versus": paired},
                                            indent=1))  # fmt: skip
     for name in (exp.get("report") or {}).get("figures") or []:
         path = figures.draw(name, exp, groups, table, run, out / f"{name}.png")

@@ -128,6 +128,56 @@ def test_each_system_meets_its_worst_attack_paired_against_the_baselines() -> No
     assert "| V / D | b (1 rep.) | 0.20" in worst_markdown([undefended, defended])
 
 
+def test_versus_pairs_each_named_cell_with_its_twin_on_the_episodes_both_ran() -> None:
+    """Beats the rule, as a paired test: a learned cell against the rule's cell with every other label the
+    same, episode by episode on the seeds both ran (the oracle's single replicate: those of replicate 0)."""
+    from robustdrive.evaluation import EpisodeRecord
+    from robustdrive.experiments.report import versus, versus_markdown
+    from robustdrive.experiments.results import Group
+
+    def group(budget: str, method: str, crashes: dict[int, int]) -> Group:
+        records = [EpisodeRecord(seed=k, episode_return=0.0, steps=10, collision=bool(c), success=not c,
+                                 mean_speed=10.0, collision_source=None, sumo_seed=k)
+                   for k, c in crashes.items()]  # fmt: skip
+        return Group({"budget": budget, "method": method}, [0], [], records, [], [])
+
+    exp = {"name": "v", "axes": {"budget": ["5", "6"], "method": ["ours", "rule", "oracle"]},
+           "report": {"rows": ["budget"], "columns": ["method"],
+                      "versus": {"method": {"ours": "rule", "oracle": "rule"}}}}  # fmt: skip
+    rule = {k: int(k < 4) for k in range(20)}  # replicates 0 and 1: seeds 0-9 and 10-19
+    groups = [
+        group("6", "ours", {k: 1 for k in range(20)}),  # listed first; reported in the row order
+        group("5", "rule", rule),
+        group("5", "ours", {k: int(k < 4 or k in (10, 11, 12)) for k in range(20)}),
+        group("5", "oracle", {k: int(k < 9) for k in range(10)}),  # one replicate
+    ]  # no rule at budget 6: that pair is left out
+    ours, oracle = versus(exp, groups)
+    assert (ours["row"], ours["column"], ours["against"]) == ("5", "ours", "rule")
+    assert ours["test"]["diff"]["n"] == 20 and (ours["test"]["only_a"], ours["test"]["only_b"]) == (3, 0)
+    assert ours["test"]["diff"]["value"] == pytest.approx(3 / 20)
+    assert oracle["test"]["diff"]["n"] == 10 and oracle["against_CR"]["value"] == pytest.approx(0.4)
+    assert (oracle["test"]["only_a"], oracle["test"]["only_b"]) == (5, 0)
+    table = versus_markdown([ours, oracle])
+    assert "| 5 | oracle | rule | 0.90 | 0.40 | +0.50 [" in table and "(n 10) | 5 vs 0 |" in table
+
+
+def test_versus_names_labels_of_one_axis() -> None:
+    for bad in ({"method": {"Ours": "Timed"}}, {"nope": {"Ours": "none"}}, {"method": ["Ours"]},
+                {"method": {"Ours": "none"}, "budget": {"3": "5"}}):  # fmt: skip
+        with pytest.raises(ValueError, match="versus"):
+            _exp(report={"rows": ["victim"], "columns": ["method"], "versus": bad})
+    assert _exp(report={"versus": {"method": {"Ours": "none"}}}).report.versus == {"method": {"Ours": "none"}}
+
+
+def test_the_basis_is_given_per_column_where_the_cells_rest_on_different_replicates() -> None:
+    exp = {"name": "b", "axes": {"v": ["V"], "method": ["ours", "oracle"]},
+           "report": {"rows": ["v"], "columns": ["method"], "metrics": ["CR"]}}  # fmt: skip
+    table = [Entry("V", "ours", "CR", 0.5, 0.1, 0.4, 0.6, 3, 300),
+             Entry("V", "oracle", "CR", 0.9, None, 0.8, 1.0, 1, 100)]  # fmt: skip
+    basis = "Rests on: ours: 3 replicate(s), 300 episodes; oracle: 1 replicate(s), 100 episodes."
+    assert basis in markdown(exp, table, pending=0)
+
+
 def test_every_shipped_experiment_loads_and_resolves() -> None:
     sizes = {}
     for path in sorted(CONFIGS.glob("*.yaml")):
