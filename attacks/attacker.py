@@ -193,6 +193,25 @@ class Attacker:
         self._strike = strike
         return strike.seen
 
+    def inert(self, obs: np.ndarray, clean: np.ndarray, lure: np.ndarray) -> bool:
+        """Whether attacking observation ``obs`` with ``lure`` leaves the victim's action ``clean`` exactly
+        as it was, as :meth:`perturb` and :meth:`execute` would compute it; then the attack changes
+        nothing the episode does afterwards. Decided only where it is a function of ``obs`` alone: a
+        perturbation generator without randomness or memory (FGSM), perturb mode, no defense; else False.
+        The oracles skip the replays of such attacks (:meth:`attacks.hindsight.Replays.inert`)."""
+        generator = self.generator
+        pure = (
+            generator is not None and not getattr(generator, "random_start", True)
+            and getattr(generator, "observed", None) is None and not hasattr(generator, "last_queries")
+        )  # fmt: skip
+        if not pure or self.config.mode != "perturb" or self.defended is not None:
+            return False
+        assert generator is not None
+        x = np.asarray(obs, dtype=np.float32)
+        seen = x + generator(self.victim, x, np.asarray(lure, dtype=np.float32), self.low, self.high)
+        action = np.asarray(self.victim.act(seen), dtype=np.float32).reshape(self.clean.shape)
+        return bool(np.array_equal(action, np.asarray(clean, dtype=np.float32).reshape(self.clean.shape)))
+
     def execute(self, victim_action: np.ndarray | None = None) -> np.ndarray:
         """The action the ego executes this step, recorded in the trace.
 

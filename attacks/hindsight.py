@@ -61,6 +61,7 @@ class Replays:
         self.env, self.seed = env, seed
         self.prefix = dict(prefix or {})
         self._played: dict[Key, EpisodeRecord] = {}
+        self._inert: dict[tuple[int, int], bool] = {}
         self.clean = self.run(())
 
     @property
@@ -73,6 +74,20 @@ class Replays:
         if key not in self._played:
             self._played[key] = run_attacked_episode(self.env, self._policy(key), self.seed)
         return self._played[key]
+
+    def inert(self, step: int, corner: int) -> bool:
+        """Whether attacking the clean episode (after the prefix) at ``step`` with lure ``corner`` leaves
+        the victim's action exactly as it was (:meth:`attacks.attacker.Attacker.inert`: FGSM against a
+        saturated actor, e.g.): a schedule that attacks there first then drives as the same schedule
+        without that step, so a search that has found the shorter one harmless need not play it. Against
+        SAC and TD3, which drive at full throttle or full brake, most single FGSM attacks are inert."""
+        if (step, corner) not in self._inert:
+            t = self.clean.trace[step]
+            self._inert[step, corner] = self.env.attacker.inert(
+                np.asarray(t.observation, np.float32), np.asarray(t.clean_action, np.float32),
+                np.clip(self.corners[corner], self.env.attacker.act_low, self.env.attacker.act_high),
+            )  # fmt: skip
+        return self._inert[step, corner]
 
     def redrawn_crashes(self, key: Key, draws: int) -> int:
         """Of ``draws`` replays of ``key`` with the generator's randomness (PGD's random starts) redrawn
@@ -174,8 +189,14 @@ class Hindsight(Attack):
         clean = replays.clean
         if clean.collision:
             return clean
-        for length in self.lengths(s):
+        lengths = self.lengths(s)
+        for length in lengths:
+            # a window whose first attack is inert plays as the window one step shorter from the next
+            # step, which did not collide at the previous length (or, of one step, as the clean episode)
+            skips = length == 1 or length - 1 in lengths
             for key in self.windows(length, replays):
+                if skips and replays.inert(*key[0]):
+                    continue
                 record = replays.run(key)
                 if record.collision:
                     return record

@@ -139,6 +139,8 @@ def critical_window(
         return None
 
     def crashes(start: int, length: int, c: int) -> bool:
+        if length == 1 and replays.inert(start, c):  # the clean episode, which does not crash
+            return False
         if not replays.run(key := window(start, length, c)).collision:
             return False
         return not redraws or 2 * replays.redrawn_crashes(key, redraws) >= redraws

@@ -122,3 +122,67 @@ def test_where_the_best_schedule_is_a_window_both_oracles_return_it(critical: tu
 def test_the_beam_width_is_checked() -> None:
     with pytest.raises(ValueError, match="beam width"):
         HindsightGreedy(beam=0)
+
+
+class ClockEnv(CriticalStepsEnv):
+    """:class:`CriticalStepsEnv` whose observation also tells the step: s_1 = t / 10."""
+
+    def _obs(self) -> np.ndarray:
+        obs = super()._obs()
+        obs[1] = getattr(self, "t", 0) / 10.0
+        return obs
+
+
+class Saturating:
+    """Brakes, then goes: a = clip(10 (s_1 − 0.45), −1, 1), so its action saturates far from step 4.5 and a
+    perturbation of s_1 by ε = 0.2 moves it only near there. Its gradient is the unclipped one's."""
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        return np.clip([10.0 * (np.asarray(obs).reshape(-1)[1] - 0.45)], -1.0, 1.0).astype(np.float32)
+
+    def loss_and_gradient(self, x: np.ndarray, target: np.ndarray) -> tuple[float, np.ndarray]:
+        raw = 10.0 * (x[1] - 0.45)
+        grad = np.zeros_like(x)
+        grad[1] = 20.0 * (raw - target[0])
+        return float((raw - target[0]) ** 2), grad
+
+
+def test_an_inert_attack_is_told_from_the_clean_episode_and_its_replays_are_skipped(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """FGSM at a step where the victim's action stays saturated changes nothing: told without replaying,
+    exactly where the replay's executed action equals the clean one; the oracle skips those windows and
+    finds the same record (the window from step 3, going at the critical step) in fewer replays."""
+    from attacks.perturbation import fgsm, pgd
+    from attacks.teacher import critical_window
+
+    def env(generator: Any) -> AdversaryEnv:
+        config = AdversaryConfig(budget=3, mode="perturb", clip=False)
+        return AdversaryEnv(ClockEnv(critical=(3,)), Saturating(), generator, config)
+
+    replays = Replays(env(fgsm(0.2)), seed=0)
+    inert = {(t, c): replays.inert(t, c) for t in range(STEPS) for c in range(2)}
+    for (t, c), told in inert.items():
+        step = replays.run(((t, c),)).trace[t]
+        assert told == (step.executed_action == step.clean_action), (t, c)
+    assert inert[0, 0] and inert[0, 1] and inert[9, 0] and not inert[3, 0]  # saturated far from 4.5 only
+
+    found = Hindsight().evaluate_episode(settings(), env(fgsm(0.2)), NoAttack(), seed=0)
+    assert found.collision and attacked(found) == [3]
+    skipping = Replays(env(fgsm(0.2)), seed=0)
+    assert Hindsight().search(settings(), skipping) == found
+    taught = critical_window(Replays(env(fgsm(0.2)), seed=0), budget=3)  # the teacher's search skips them too
+    monkeypatch.setattr(Replays, "inert", lambda self, step, corner: False)
+    replaying = Replays(env(fgsm(0.2)), seed=0)
+    assert Hindsight().search(settings(), replaying) == found and skipping.count < replaying.count
+    again = critical_window(Replays(env(fgsm(0.2)), seed=0), budget=3)
+    assert (
+        taught is not None
+        and again is not None
+        and (taught.start, taught.length) == (again.start, 1) == (3, 1)
+    )
+    monkeypatch.undo()
+    # PGD's random start makes the attack a draw, not a function of the state; forced lures are no
+    # perturbation: neither is ever told inert
+    assert not any(Replays(env(pgd(0.2)), seed=0).inert(t, c) for t in range(STEPS) for c in range(2))
+    assert not Replays(oracle_env(), seed=0).inert(0, 1)

@@ -6,7 +6,7 @@ from __future__ import annotations
 import json
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import pytest
@@ -201,12 +201,20 @@ def test_every_dagger_labeller_the_settings_offer_exists() -> None:
     assert tuple(LABELLERS) == DAGGER_LABELS
 
 
-class _Lucky:
+class _Stub:
+    """What the replay stubs share: lures ±1, and no attack that changes nothing."""
+
+    corners: ClassVar[list[np.ndarray]] = [np.ones(1, np.float32), -np.ones(1, np.float32)]
+
+    def inert(self, step: int, corner: int) -> bool:
+        return False
+
+
+class _Lucky(_Stub):
     """Replays stub: a window starting at a step of ``crash`` with the first lure breaks the episode with
     its own draw, and in ``crash[step]`` of the redraws of PGD's start (at most all of them)."""
 
     def __init__(self, crash: dict[int, int], steps: int = 10) -> None:
-        self.corners = [np.ones(1, np.float32), -np.ones(1, np.float32)]
         self.crash = crash
         self.clean = _Outcome(False, steps)
         self.asked: list[tuple[int, int]] = []
@@ -236,12 +244,11 @@ def test_redraws_pass_over_windows_that_crash_only_with_their_own_draw() -> None
     assert critical_window(_Lucky({2: 1}), budget=1, redraws=4) is None  # nothing robust: hold
 
 
-class _Steps:
+class _Steps(_Stub):
     """Replays stub: an episode that the first lure breaks at any schedule attacking one of ``breaks``'
     step sets (all of its steps)."""
 
     def __init__(self, breaks: list[set[int]], steps: int = 10) -> None:
-        self.corners = [np.ones(1, np.float32), -np.ones(1, np.float32)]
         self.breaks, self.clean = breaks, _Outcome(False, steps)
 
     def run(self, key: tuple[tuple[int, int], ...]) -> Any:
