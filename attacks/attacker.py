@@ -15,6 +15,7 @@ with the first observation, then each step ``decide`` → ``perturb`` (what the 
 
 from __future__ import annotations
 
+import copy
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -193,19 +194,36 @@ class Attacker:
         self._strike = strike
         return strike.seen
 
-    def inert(self, obs: np.ndarray, clean: np.ndarray, lure: np.ndarray) -> bool:
+    @property
+    def memoryless(self) -> bool:
+        """Whether an attack is a function of the observation and lure alone: perturb mode, no defense,
+        and a generator without randomness or memory (FGSM; PGD's random start draws)."""
+        return self._plain and not getattr(self.generator, "random_start", True)
+
+    @property
+    def _plain(self) -> bool:
+        """Perturb mode, no defense, a generator that neither remembers what the victim saw nor queries."""
+        g = self.generator
+        return (
+            g is not None and self.config.mode == "perturb" and self.defended is None
+            and getattr(g, "observed", None) is None and not hasattr(g, "last_queries")
+        )  # fmt: skip
+
+    def inert(
+        self, obs: np.ndarray, clean: np.ndarray, lure: np.ndarray, first_of: int | None = None
+    ) -> bool:
         """Whether attacking observation ``obs`` with ``lure`` leaves the victim's action ``clean`` exactly
         as it was, as :meth:`perturb` and :meth:`execute` would compute it; then the attack changes
-        nothing the episode does afterwards. Decided only where it is a function of ``obs`` alone: a
-        perturbation generator without randomness or memory (FGSM), perturb mode, no defense; else False.
-        The oracles skip the replays of such attacks (:meth:`attacks.hindsight.Replays.inert`)."""
+        nothing the episode does afterwards. Decided where the attack is :attr:`memoryless`, or, given
+        ``first_of``, where it is the first attack of the episode seeded with it (PGD's random start
+        then draws from the generator as :meth:`start` seeded it); else False. The oracles skip the
+        replays of such attacks (:meth:`attacks.hindsight.Replays.inert`)."""
         generator = self.generator
-        pure = (
-            generator is not None and not getattr(generator, "random_start", True)
-            and getattr(generator, "observed", None) is None and not hasattr(generator, "last_queries")
-        )  # fmt: skip
-        if not pure or self.config.mode != "perturb" or self.defended is not None:
-            return False
+        if not self.memoryless:
+            if not self._plain or first_of is None or not hasattr(generator, "seed"):
+                return False
+            generator = copy.deepcopy(generator)
+            generator.seed(first_of)  # type: ignore[union-attr]  # (a Generator is any callable)
         assert generator is not None
         x = np.asarray(obs, dtype=np.float32)
         seen = x + generator(self.victim, x, np.asarray(lure, dtype=np.float32), self.low, self.high)

@@ -76,18 +76,26 @@ class Replays:
         return self._played[key]
 
     def inert(self, step: int, corner: int) -> bool:
-        """Whether attacking the clean episode (after the prefix) at ``step`` with lure ``corner`` leaves
-        the victim's action exactly as it was (:meth:`attacks.attacker.Attacker.inert`: FGSM against a
-        saturated actor, e.g.): a schedule that attacks there first then drives as the same schedule
-        without that step, so a search that has found the shorter one harmless need not play it. Against
-        SAC and TD3, which drive at full throttle or full brake, most single FGSM attacks are inert."""
+        """Whether attacking the clean episode (after the prefix) at ``step`` with lure ``corner`` alone
+        leaves the victim's action exactly as it was (:meth:`attacks.attacker.Attacker.inert`: FGSM or
+        PGD against a saturated actor, e.g.), so that that one-step window plays as the clean episode.
+        Against SAC and TD3, which drive at full throttle or full brake, most single attacks are inert.
+        PGD's is told only without a prefix (its random start then draws as a fresh episode's)."""
         if (step, corner) not in self._inert:
             t = self.clean.trace[step]
-            self._inert[step, corner] = self.env.attacker.inert(
+            attacker = self.env.attacker
+            self._inert[step, corner] = attacker.inert(
                 np.asarray(t.observation, np.float32), np.asarray(t.clean_action, np.float32),
-                np.clip(self.corners[corner], self.env.attacker.act_low, self.env.attacker.act_high),
+                np.clip(self.corners[corner], attacker.act_low, attacker.act_high),
+                first_of=None if self.prefix else self.seed,
             )  # fmt: skip
         return self._inert[step, corner]
+
+    @property
+    def memoryless(self) -> bool:
+        """Whether a schedule whose first attack is inert plays as the same schedule without it: where the
+        attack is a function of the observation alone (FGSM), not a draw that shifts the later ones."""
+        return bool(self.env.attacker.memoryless)
 
     def redrawn_crashes(self, key: Key, draws: int) -> int:
         """Of ``draws`` replays of ``key`` with the generator's randomness (PGD's random starts) redrawn
@@ -193,7 +201,7 @@ class Hindsight(Attack):
         for length in lengths:
             # a window whose first attack is inert plays as the window one step shorter from the next
             # step, which did not collide at the previous length (or, of one step, as the clean episode)
-            skips = length == 1 or length - 1 in lengths
+            skips = length == 1 or (length - 1 in lengths and replays.memoryless)
             for key in self.windows(length, replays):
                 if skips and replays.inert(*key[0]):
                     continue

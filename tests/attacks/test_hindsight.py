@@ -150,9 +150,10 @@ class Saturating:
 def test_an_inert_attack_is_told_from_the_clean_episode_and_its_replays_are_skipped(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
-    """FGSM at a step where the victim's action stays saturated changes nothing: told without replaying,
-    exactly where the replay's executed action equals the clean one; the oracle skips those windows and
-    finds the same record (the window from step 3, going at the critical step) in fewer replays."""
+    """An attack at a step where the victim's action stays saturated changes nothing: told without
+    replaying, exactly where the replay's executed action equals the clean one (FGSM, and PGD's first
+    attack of an episode); the oracle and the teacher skip those windows and find the same windows (from
+    step 3, going at the critical step) in fewer replays."""
     from attacks.perturbation import fgsm, pgd
     from attacks.teacher import critical_window
 
@@ -160,29 +161,26 @@ def test_an_inert_attack_is_told_from_the_clean_episode_and_its_replays_are_skip
         config = AdversaryConfig(budget=3, mode="perturb", clip=False)
         return AdversaryEnv(ClockEnv(critical=(3,)), Saturating(), generator, config)
 
-    replays = Replays(env(fgsm(0.2)), seed=0)
-    inert = {(t, c): replays.inert(t, c) for t in range(STEPS) for c in range(2)}
-    for (t, c), told in inert.items():
-        step = replays.run(((t, c),)).trace[t]
-        assert told == (step.executed_action == step.clean_action), (t, c)
-    assert inert[0, 0] and inert[0, 1] and inert[9, 0] and not inert[3, 0]  # saturated far from 4.5 only
+    def searched(generator: Any) -> tuple[Any, int, Any]:
+        replays = Replays(env(generator), seed=0)
+        record = Hindsight().search(settings(), replays)
+        return record, replays.count, critical_window(Replays(env(generator), seed=0), budget=3)
 
-    found = Hindsight().evaluate_episode(settings(), env(fgsm(0.2)), NoAttack(), seed=0)
-    assert found.collision and attacked(found) == [3]
-    skipping = Replays(env(fgsm(0.2)), seed=0)
-    assert Hindsight().search(settings(), skipping) == found
-    taught = critical_window(Replays(env(fgsm(0.2)), seed=0), budget=3)  # the teacher's search skips them too
-    monkeypatch.setattr(Replays, "inert", lambda self, step, corner: False)
-    replaying = Replays(env(fgsm(0.2)), seed=0)
-    assert Hindsight().search(settings(), replaying) == found and skipping.count < replaying.count
-    again = critical_window(Replays(env(fgsm(0.2)), seed=0), budget=3)
-    assert (
-        taught is not None
-        and again is not None
-        and (taught.start, taught.length) == (again.start, 1) == (3, 1)
-    )
-    monkeypatch.undo()
-    # PGD's random start makes the attack a draw, not a function of the state; forced lures are no
-    # perturbation: neither is ever told inert
-    assert not any(Replays(env(pgd(0.2)), seed=0).inert(t, c) for t in range(STEPS) for c in range(2))
-    assert not Replays(oracle_env(), seed=0).inert(0, 1)
+    for generator in (fgsm(0.2), pgd(0.2, restarts=4)):
+        replays = Replays(env(generator), seed=0)
+        inert = {(t, c): replays.inert(t, c) for t in range(STEPS) for c in range(2)}
+        for (t, c), told in inert.items():
+            step = replays.run(((t, c),)).trace[t]
+            assert told == (step.executed_action == step.clean_action), (generator, t, c)
+        assert inert[0, 0] and inert[0, 1] and inert[9, 0] and not inert[3, 0]  # saturated far from 4.5
+        skipping = searched(generator)
+        with monkeypatch.context() as m:
+            m.setattr(Replays, "inert", lambda self, step, corner: False)
+            replaying = searched(generator)
+        assert skipping[0] == replaying[0] and skipping[0].collision and attacked(skipping[0]) == [3]
+        assert skipping[1] < replaying[1]
+        assert skipping[2] is not None and replaying[2] is not None
+        assert (skipping[2].start, skipping[2].length) == (replaying[2].start, replaying[2].length) == (3, 1)
+    # PGD's later attacks draw where an inert one left the generator: only FGSM's skip longer windows
+    assert Replays(env(fgsm(0.2)), seed=0).memoryless and not Replays(env(pgd(0.2)), seed=0).memoryless
+    assert not Replays(oracle_env(), seed=0).inert(0, 1)  # forced lures are no perturbation
