@@ -14,7 +14,9 @@ one that no schedule breaks is reported unattacked.
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
+import json
 import logging
 import math
 from collections.abc import Mapping
@@ -28,6 +30,7 @@ from attacks.policies import DecisionPolicy, NoAttack, StepSet, run_attacked_epi
 from robustdrive.attack_settings import AttackSettings
 from robustdrive.envs.observation import nearest_distance
 from robustdrive.evaluation import EpisodeRecord
+from robustdrive.io import atomic_write_text
 
 log = logging.getLogger(__name__)
 
@@ -54,14 +57,24 @@ class Replays:
     ``prefix``: attacks (step → lure) every replay makes besides its schedule's, earlier than any step a
     schedule attacks: an adversary's own attacks so far, whose continuation the teacher searches
     (:func:`attacks.teacher.relabel`). :attr:`clean` is then the prefix alone.
+
+    ``known``: whether schedules collide, from earlier searches of the same episode against the same
+    victim and generator (:class:`WindowOutcomes`); :meth:`collides` answers from it without replaying.
     """
 
-    def __init__(self, env: Any, seed: int, prefix: Mapping[int, np.ndarray] | None = None) -> None:
+    def __init__(
+        self,
+        env: Any,
+        seed: int,
+        prefix: Mapping[int, np.ndarray] | None = None,
+        known: Mapping[Key, bool] | None = None,
+    ) -> None:
         self.corners = corners(env.env.action_space)
         self.env, self.seed = env, seed
         self.prefix = dict(prefix or {})
         self._played: dict[Key, EpisodeRecord] = {}
         self._inert: dict[tuple[int, int], bool] = {}
+        self._known = dict(known or {})
         self.clean = self.run(())
 
     @property
@@ -74,6 +87,17 @@ class Replays:
         if key not in self._played:
             self._played[key] = run_attacked_episode(self.env, self._policy(key), self.seed)
         return self._played[key]
+
+    def collides(self, key: Key) -> bool:
+        """Whether the episode attacked at ``key`` collides: known, or played (and kept) to find out."""
+        if key not in self._played and key in self._known:
+            return self._known[key]
+        return self.run(key).collision
+
+    @property
+    def outcomes(self) -> dict[Key, bool]:
+        """Every schedule's collision known so far: given, and played here."""
+        return self._known | {k: r.collision for k, r in self._played.items()}
 
     def inert(self, step: int, corner: int) -> bool:
         """Whether attacking the clean episode (after the prefix) at ``step`` with lure ``corner`` alone
@@ -159,12 +183,70 @@ def near_miss(record: EpisodeRecord) -> float:
     return float(-NEAR_MISS_SCALE * np.log(np.exp(-seen / NEAR_MISS_SCALE).sum()))
 
 
+#: Settings that do not change how a schedule replays: the budget only bounds which windows a search
+#: tries (an unclipped env with Γ_test ≥ a window's length never refuses its attacks), and the rest shape
+#: a learned adversary's training or which episodes are run. Every other setting keys the outcomes.
+_NOT_REPLAYED = frozenset({
+    "attack", "budget", "budget_test", "hindsight_lengths", "recipe", "timesteps", "seed", "n_envs",
+    "episodes", "eval_seed", "augmented", "clip", "playout", "counterfactual", "teacher", "teacher_episodes",
+    "teacher_redraws", "teacher_window", "clone_balance", "dagger_episodes", "dagger_rounds",
+    "dagger_labels", "calibrate_episodes", "recalibrate", "learner", "switch_bias", "hyperparams",
+})  # fmt: skip
+
+#: Bump when what a replay does changes (invalidates every kept outcome).
+OUTCOMES_VERSION = 1
+
+
+class WindowOutcomes:
+    """Which schedules collide in one seeded episode, kept on disk (``<cache>/oracle/<key>/<seed>.json``)
+    for the oracle cells that search it again: cells that differ only in Γ or Γ_test (Table II's, Fig. 5's)
+    search the same windows, a Γ_test = 10 search beginning with the whole Γ_test = 5 one, so each window is
+    replayed once for all of them. Keyed by every setting that shapes a replay (all but
+    :data:`_NOT_REPLAYED`) and the victim's bytes; a record is still replayed for the schedule a search
+    returns, with its own budget."""
+
+    def __init__(self, s: AttackSettings, seed: int) -> None:
+        from robustdrive.envs.scenario import cache_root
+        from robustdrive.io import stable_hash
+        from robustdrive.victims import victim_digest
+
+        what = {k: v for k, v in dataclasses.asdict(s).items() if k not in _NOT_REPLAYED}
+        what |= {"victim": victim_digest(s.victim), "version": OUTCOMES_VERSION}
+        self.path = cache_root() / "oracle" / stable_hash(what) / f"{seed}.json"
+
+    def load(self) -> dict[Key, bool]:
+        """The outcomes kept so far (none if the file is missing or unreadable)."""
+        try:
+            data = json.loads(self.path.read_text())
+        except (OSError, ValueError):
+            return {}
+        return {_key(k): bool(v) for k, v in data.items()}
+
+    def save(self, outcomes: Mapping[Key, bool]) -> None:
+        """Add ``outcomes`` to those kept (another search may have kept others meanwhile)."""
+        merged = self.load() | dict(outcomes)
+        atomic_write_text(self.path, json.dumps({_name(k): v for k, v in sorted(merged.items())}))
+
+
+def _name(key: Key) -> str:
+    """A schedule as text: ``step:corner`` pairs joined by commas (the clean episode: '')."""
+    return ",".join(f"{t}:{c}" for t, c in key)
+
+
+def _key(name: str) -> Key:
+    return tuple((int(t), int(c)) for t, c in (p.split(":") for p in name.split(",") if p))
+
+
 class Hindsight(Attack):
     """``hindsight``: the per-episode optimum over attack windows, a ceiling for every causal attack."""
 
     name = "hindsight"
     causal = False
     summary = "oracle: replays each seeded episode and keeps the best attack window (an upper bound)"
+    #: Keep each episode's window outcomes on disk and start from those kept (:class:`WindowOutcomes`).
+    #: Only where ``env`` is built from the settings passed with it (the runner's cells): the outcomes
+    #: are keyed by the settings, and an env built otherwise (a scripted one in a test) is not theirs.
+    keep: bool = False
 
     def lengths(self, s: AttackSettings) -> tuple[int, ...]:
         """Window lengths searched, each at most Γ_test."""
@@ -183,8 +265,11 @@ class Hindsight(Attack):
         self, s: AttackSettings, env: Any, policy: DecisionPolicy, seed: int
     ) -> EpisodeRecord:
         """The episode of :meth:`search`'s schedule; logs the replays it took."""
-        replays = Replays(env, seed)
+        kept = WindowOutcomes(s, seed) if self.keep else None
+        replays = Replays(env, seed, known=kept.load() if kept else None)
         record = self.search(s, replays)
+        if kept:
+            kept.save(replays.outcomes)
         log.info("%s seed %d: %d replays, %s with %d attacks", self.name, seed, replays.count,
                  "collision" if record.collision else "no collision", record.attacks)  # fmt: skip
         return record
@@ -205,9 +290,8 @@ class Hindsight(Attack):
             for key in self.windows(length, replays):
                 if skips and replays.inert(*key[0]):
                     continue
-                record = replays.run(key)
-                if record.collision:
-                    return record
+                if replays.collides(key):
+                    return replays.run(key)
         return clean
 
     @staticmethod

@@ -31,6 +31,7 @@ from stable_baselines3.common.vec_env import VecEnv, VecMonitor
 
 from attacks.adversary_env import AdversaryEnv
 from attacks.build import load_adversary, make_adversary_env, make_attack, make_generator, worker_threads
+from attacks.hindsight import Hindsight
 from attacks.policies import DecisionPolicy
 from robustdrive import seeds
 from robustdrive.attack_settings import AttackSettings
@@ -263,6 +264,8 @@ def _evaluate_chunk(
     worker_threads()
     attack = make_attack(s.attack)
     env = make_adversary_env(s, attack, attack.eval_config(s))
+    if isinstance(attack, Hindsight):
+        attack.keep = True  # its env is built from s, so what it learns of an episode is kept under s
     try:
         policy = attack.policy(s, env, load_adversary(adversary, env))
         if wrap is not None:

@@ -184,3 +184,33 @@ def test_an_inert_attack_is_told_from_the_clean_episode_and_its_replays_are_skip
     # PGD's later attacks draw where an inert one left the generator: only FGSM's skip longer windows
     assert Replays(env(fgsm(0.2)), seed=0).memoryless and not Replays(env(pgd(0.2)), seed=0).memoryless
     assert not Replays(oracle_env(), seed=0).inert(0, 1)  # forced lures are no perturbation
+
+
+def test_kept_window_outcomes_let_a_larger_budget_search_skip_what_a_smaller_one_played(
+    tmp_path: Any, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A window of three steps breaks the episode (critical steps 2-4): the Γ_test = 2 search plays every
+    window of one and two steps in vain and keeps them; the Γ_test = 3 search then replays only the clean
+    episode and windows of three, and returns the record a search from nothing returns."""
+    import dataclasses
+
+    from attacks.hindsight import WindowOutcomes
+
+    monkeypatch.setenv("ROBUSTDRIVE_CACHE", str(tmp_path))
+    env = oracle_env(budget=3, critical=(2, 3, 4))
+    oracle = Hindsight()
+    oracle.keep = True
+    s2, s3 = (AttackSettings(attack="hindsight", budget=5, budget_test=n, force=True) for n in (2, 3))
+    assert WindowOutcomes(s2, 0).path == WindowOutcomes(s3, 0).path  # the budget is not part of the key
+    assert WindowOutcomes(dataclasses.replace(s3, epsilon=0.2), 0).path != WindowOutcomes(s3, 0).path
+    assert not oracle.evaluate_episode(s2, env, NoAttack(), seed=0).collision
+    kept = WindowOutcomes(s2, 0).load()
+    assert len(kept) == 1 + 2 * STEPS + 2 * STEPS and not any(kept.values())
+
+    fresh = Replays(env, seed=0)
+    expected = Hindsight().search(s3, fresh)
+    assert expected.collision and attacked(expected) == [2, 3, 4]
+    replays = Replays(env, seed=0, known=kept)
+    assert oracle.search(s3, replays) == expected and replays.count < fresh.count - 2 * STEPS
+    assert oracle.evaluate_episode(s3, env, NoAttack(), seed=0) == expected
+    assert WindowOutcomes(s3, 0).load()[((2, 0), (3, 0), (4, 0))]
