@@ -237,3 +237,43 @@ def test_detection_columns_score_every_attacked_cell(tmp_path: Path) -> None:
         set(caught) == {"RA FGSM"} and caught["RA FGSM"]["mean"] >= 0.5 and caught["RA FGSM"]["episodes"] == 6
     )
     assert "detected:physics" in (tmp_path / "report" / "report.md").read_text()
+
+
+def test_oracle_cells_pair_with_the_rule_and_keep_their_window_outcomes(tmp_path: Path) -> None:
+    """Real SUMO: the report's `versus` table pairs each oracle cell with the rule on the same episodes
+    (its CRs are the cells' own), and the oracle keeps each episode's window outcomes, which the cell with
+    a larger Γ_test shares (one key for both)."""
+    from attacks.hindsight import WindowOutcomes
+    from robustdrive.attack_settings import AttackSettings
+
+    exp = {
+        "name": "versus", "base": {"episodes": 3, "victim": "zoo:ppo-paper", "pg": "fgsm"},
+        "axes": {"method": [{"name": "Timed", "attack": "timed"}, {"name": "Oracle", "attack": "hindsight"}],
+                 "budget_test": [1, 2]},
+        "report": {"rows": ["budget_test"], "columns": ["method"], "metrics": ["CR"],
+                   "versus": {"method": {"Oracle": "Timed"}}},
+    }  # fmt: skip
+    run_benchmark(Experiment.from_dict(exp), tmp_path, workers=1)
+    write_report(tmp_path)
+    md = (tmp_path / "report" / "report.md").read_text()
+    assert (
+        "### Paired on the same episodes" in md
+        and "| 1 | Oracle | Timed |" in md
+        and "| 2 | Oracle | Timed |" in md
+    )
+    paired = json.loads((tmp_path / "report" / "report.json").read_text())["versus"]
+    assert [p["test"]["diff"]["n"] for p in paired] == [3, 3]
+    grid = json.loads((tmp_path / "grid.json").read_text())
+    cr = {(str(c["labels"]["budget_test"]), c["labels"]["method"]): json.loads(
+        (tmp_path / "cells" / c["key"] / "metrics.json").read_text())["metrics"]["CR"]["value"]
+        for c in grid["cells"]}  # fmt: skip
+    for p in paired:
+        assert (p["CR"]["value"], p["against_CR"]["value"]) == (cr[p["row"], "Oracle"], cr[p["row"], "Timed"])
+    oracle = [
+        AttackSettings.from_dict({k: v for k, v in c["settings"].items() if k != "victim_sha256"})
+        for c in grid["cells"]
+        if c["labels"]["method"] == "Oracle"
+    ]
+    assert WindowOutcomes(oracle[0], 0).path == WindowOutcomes(oracle[1], 0).path
+    kept = [WindowOutcomes(oracle[0], seed).load() for seed in range(3)]
+    assert all(() in k for k in kept) and sum(len(k) for k in kept) > 3
