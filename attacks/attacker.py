@@ -217,7 +217,11 @@ class Attacker:
         nothing the episode does afterwards. Decided where the attack is :attr:`memoryless`, or, given
         ``first_of``, where it is the first attack of the episode seeded with it (PGD's random start
         then draws from the generator as :meth:`start` seeded it); else False. The oracles skip the
-        replays of such attacks (:meth:`attacks.hindsight.Replays.inert`)."""
+        replays of such attacks (:meth:`attacks.hindsight.Replays.inert`). An action inside the box is
+        not tried (False): a nudged observation moves it, and the call would cost an attack for nothing."""
+        c = np.asarray(clean, dtype=np.float32).reshape(self.clean.shape)
+        if not np.all((c <= self.act_low) | (c >= self.act_high)):
+            return False
         generator = self.generator
         if not self.memoryless:
             if not self._plain or first_of is None or not hasattr(generator, "seed"):
@@ -228,7 +232,7 @@ class Attacker:
         x = np.asarray(obs, dtype=np.float32)
         seen = x + generator(self.victim, x, np.asarray(lure, dtype=np.float32), self.low, self.high)
         action = np.asarray(self.victim.act(seen), dtype=np.float32).reshape(self.clean.shape)
-        return bool(np.array_equal(action, np.asarray(clean, dtype=np.float32).reshape(self.clean.shape)))
+        return bool(np.array_equal(action, c))
 
     def execute(self, victim_action: np.ndarray | None = None) -> np.ndarray:
         """The action the ego executes this step, recorded in the trace.
