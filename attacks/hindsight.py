@@ -60,6 +60,9 @@ class Replays:
 
     ``known``: whether schedules collide, from earlier searches of the same episode against the same
     victim and generator (:class:`WindowOutcomes`); :meth:`collides` answers from it without replaying.
+    Its schedules are whole ones, the prefix's attacks included: where every prefix lure is a corner (a
+    tree adversary's are), a schedule here is the prefix's and its own together, so the teacher's searches
+    after different adversaries' attacks share what they found wherever those attacks were the same.
     """
 
     def __init__(
@@ -75,6 +78,7 @@ class Replays:
         self._played: dict[Key, EpisodeRecord] = {}
         self._inert: dict[tuple[int, int], bool] = {}
         self._known = dict(known or {})
+        self._base = _as_schedule(self.prefix, self.corners)
         self.clean = self.run(())
 
     @property
@@ -90,14 +94,21 @@ class Replays:
 
     def collides(self, key: Key) -> bool:
         """Whether the episode attacked at ``key`` collides: known, or played (and kept) to find out."""
-        if key not in self._played and key in self._known:
-            return self._known[key]
+        whole = self._whole(key)
+        if key not in self._played and whole in self._known:
+            return self._known[whole]
         return self.run(key).collision
 
     @property
     def outcomes(self) -> dict[Key, bool]:
-        """Every schedule's collision known so far: given, and played here."""
-        return self._known | {k: r.collision for k, r in self._played.items()}
+        """Every whole schedule's collision known so far: given, and played here (not kept where a prefix
+        lure is no corner: no schedule names it)."""
+        played = {self._whole(k): r.collision for k, r in self._played.items()}
+        return self._known | {k: v for k, v in played.items() if k is not None}
+
+    def _whole(self, key: Key) -> Key | None:
+        """``key`` with the prefix's attacks: the schedule played, or ``None`` where the prefix has none."""
+        return None if self._base is None else tuple(sorted(self._base + key))
 
     def inert(self, step: int, corner: int) -> bool:
         """Whether attacking the clean episode (after the prefix) at ``step`` with lure ``corner`` alone
@@ -137,6 +148,18 @@ class Replays:
 
     def _policy(self, key: Key) -> StepSet:
         return StepSet({**self.prefix, **{t: self.corners[c] for t, c in key}})
+
+
+def _as_schedule(prefix: Mapping[int, np.ndarray], lures: list[np.ndarray]) -> Key | None:
+    """``prefix`` as a schedule of lure corners, or ``None`` where one of its lures is no corner."""
+    schedule = []
+    for step, lure in sorted(prefix.items()):
+        exact = np.asarray(lure, np.float32)
+        corner = next((c for c, x in enumerate(lures) if np.array_equal(exact, x)), None)
+        if corner is None:
+            return None
+        schedule.append((step, corner))
+    return tuple(schedule)
 
 
 #: Salt of the redrawn generator seeds (:meth:`Replays.redrawn_crashes`).

@@ -16,7 +16,9 @@ runs in chunks over worker processes, each chunk saved as it finishes, in a stor
 labels depend on (:func:`store`: the victim's bytes, env, scenario, generator, ε, Γ, observation, the
 episodes): an interrupted run resumes, and the adversaries of other training seeds against the same
 victim clone the same demonstrations (their seeds then differ in the clone's minibatches and in RL).
-The trained adversary's ``train.json`` counts the env steps the labels took.
+The trained adversary's ``train.json`` counts the env steps the labels took: those played, where the
+episodes' window outcomes kept by earlier searches (:class:`attacks.hindsight.WindowOutcomes`: other
+stores', other training seeds' DAgger rounds) spared replays.
 
 The teacher's labels lie on the oracle's trajectories, never on the states the clone reaches itself.
 :func:`dagger` relabels the clone's own episodes (:func:`relabel`: the oracle's window from each state
@@ -36,7 +38,7 @@ from typing import Any
 
 import numpy as np
 
-from attacks.hindsight import Hindsight, Replays, corners, window
+from attacks.hindsight import Hindsight, Replays, WindowOutcomes, corners, window
 from attacks.policies import DecisionPolicy, Learned, NoAttack, Schedule, run_attacked_episode
 from robustdrive import seeds
 from robustdrive.attack_settings import TEACHER_WINDOWS, AttackSettings
@@ -141,7 +143,7 @@ def critical_window(
     def crashes(start: int, length: int, c: int) -> bool:
         if length == 1 and replays.inert(start, c):  # the clean episode, which does not crash
             return False
-        if not replays.run(key := window(start, length, c)).collision:
+        if not replays.collides(key := window(start, length, c)):
             return False
         return not redraws or 2 * replays.redrawn_crashes(key, redraws) >= redraws
 
@@ -191,8 +193,10 @@ def _label(s: AttackSettings, chunk: range) -> Demonstrations:
     broken = 0
     try:
         for seed in chunk:
-            found = critical_window(Replays(env, seed), s.budget, redraws=s.teacher_redraws,
-                                    order=s.teacher_window)  # fmt: skip
+            kept = WindowOutcomes(oracle_settings(s), seed)
+            replays = Replays(env, seed, known=kept.load())
+            found = critical_window(replays, s.budget, redraws=s.teacher_redraws, order=s.teacher_window)
+            kept.save(replays.outcomes)
             broken += found is not None
             recorder = _Recorder(found or NoAttack())
             run_attacked_episode(env, recorder, seed)
@@ -203,7 +207,13 @@ def _label(s: AttackSettings, chunk: range) -> Demonstrations:
 
 
 def relabel(
-    env: Any, policy: DecisionPolicy, seed: int, budget: int, redraws: int = 0, order: str = "fewest"
+    env: Any,
+    policy: DecisionPolicy,
+    seed: int,
+    budget: int,
+    redraws: int = 0,
+    order: str = "fewest",
+    kept: WindowOutcomes | None = None,
 ) -> tuple[list[tuple[np.ndarray, np.ndarray]], bool]:
     """DAgger's labels on the adversary's own episode: at each decision it met, what the teacher would do
     from there, given the attacks the adversary had made before it; and whether the adversary broke it.
@@ -213,16 +223,20 @@ def relabel(
     opens at t, −1 before it, and −1 where none is left (the crash is set, or nothing breaks it any more:
     hold the budget). So an attack the adversary made too early, or one that wasted budget, is labelled −1,
     and a moment it let pass +1. Decisions after the budget is spent change nothing and are not labelled.
-    ``redraws``, ``order``: the teacher's (:func:`critical_window`).
+    ``redraws``, ``order``: the teacher's (:func:`critical_window`). ``kept``: the episode's window
+    outcomes (``env`` built from their settings), searched from and added to: the adversaries of other
+    training seeds meet the same DAgger episodes and, where their attacks so far were the same (a tree
+    adversary's lures are corners), the same searches.
     """
     recorder = _Recorder(policy)
     record = run_attacked_episode(env, recorder, seed)
     attacks = [(t.step, np.asarray(t.lure, np.float32)) for t in record.trace if t.attacked]
     labelled: list[tuple[np.ndarray, np.ndarray]] = []
     off = np.concatenate([[-1.0], np.zeros(env.env.action_space.shape, np.float32)]).astype(np.float32)
+    known = kept.load() if kept else {}
     t, k, replays = 0, 0, None
     while t < record.steps and k < budget:
-        replays = replays or Replays(env, seed, prefix=dict(attacks[:k]))
+        replays = replays or Replays(env, seed, prefix=dict(attacks[:k]), known=known)
         nxt = attacks[k][0] if k < len(attacks) else record.steps - 1
         found = critical_window(replays, budget - k, after=t, by=nxt, redraws=redraws, order=order)
         opens = found.start if found is not None else record.steps
@@ -232,7 +246,10 @@ def relabel(
         if opens < nxt:
             t = opens + 1  # the adversary let it pass: the same prefix, searched again from the next step
             continue
+        known |= replays.outcomes
         t, k, replays = nxt + 1, k + 1, None
+    if kept:
+        kept.save(known | (replays.outcomes if replays else {}))
     return labelled, record.collision
 
 
@@ -402,10 +419,12 @@ def _relabel(s: AttackSettings, adversary: str, chunk: range) -> Demonstrations:
     try:
         policy = Learned(load_adversary(adversary, env))
         window_labels = s.dagger_labels == "window"
-        label = (partial(relabel, redraws=s.teacher_redraws, order=s.teacher_window) if window_labels
-                 else LABELLERS[s.dagger_labels])  # fmt: skip
         for seed in chunk:
-            labels, collided = label(env, policy, seed, s.budget)
+            if window_labels:
+                labels, collided = relabel(env, policy, seed, s.budget, s.teacher_redraws, s.teacher_window,
+                                           WindowOutcomes(oracle_settings(s), seed))  # fmt: skip
+            else:
+                labels, collided = LABELLERS[s.dagger_labels](env, policy, seed, s.budget)
             seen += labels
             broken += collided
     finally:

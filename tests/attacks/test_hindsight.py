@@ -214,3 +214,33 @@ def test_kept_window_outcomes_let_a_larger_budget_search_skip_what_a_smaller_one
     assert oracle.search(s3, replays) == expected and replays.count < fresh.count - 2 * STEPS
     assert oracle.evaluate_episode(s3, env, NoAttack(), seed=0) == expected
     assert WindowOutcomes(s3, 0).load()[((2, 0), (3, 0), (4, 0))]
+
+
+def test_dagger_keeps_its_searches_for_adversaries_whose_attacks_so_far_agree(
+    tmp_path: Any, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Critical steps 6 and 7. An adversary that attacks step 1 with lure +1 is taught the window at 6
+    after it; a second one that also attacks step 1 with +1, then step 3, finds the searches after its
+    first attack kept (whole schedules, the prefix's attack included) and plays fewer episodes than it
+    does from nothing, with the same labels; a prefix lure that is no corner keeps nothing."""
+    from attacks.hindsight import WindowOutcomes
+    from attacks.teacher import relabel
+
+    monkeypatch.setenv("ROBUSTDRIVE_CACHE", str(tmp_path))
+    s = AttackSettings(attack="hindsight", budget=3, force=True)
+    go, brake = np.ones(1, np.float32), -np.ones(1, np.float32)
+
+    def labelled(policy: StepSet, kept: WindowOutcomes | None) -> tuple[list[Any], int]:
+        env = oracle_env(budget=3, critical=(6, 7))
+        labels, _ = relabel(env, policy, 0, budget=3, kept=kept)
+        return [(obs.tolist(), decision.tolist()) for obs, decision in labels], env.env_steps
+
+    first, _ = labelled(StepSet({1: go}), WindowOutcomes(s, 0))
+    assert [d[0] for _, d in first] == [-1.0] * 6 + [1.0] + [-1.0] * 3  # the window at 6, after step 1
+    assert WindowOutcomes(s, 0).load()[((1, 0), (6, 0), (7, 0))]  # kept with the prefix's attack
+    second = StepSet({1: go, 3: brake})
+    fresh, played = labelled(second, None)
+    kept, fewer = labelled(second, WindowOutcomes(s, 0))
+    assert kept == fresh and fewer < played
+    replays = Replays(oracle_env(critical=(6, 7)), seed=0, prefix={1: 0.5 * go})
+    assert replays.collides(((6, 0), (7, 0))) and replays.outcomes == {}

@@ -209,6 +209,9 @@ class _Stub:
     def inert(self, step: int, corner: int) -> bool:
         return False
 
+    def collides(self, key: tuple[tuple[int, int], ...]) -> bool:
+        return bool(self.run(key).collision)  # type: ignore[attr-defined]
+
 
 class _Lucky(_Stub):
     """Replays stub: a window starting at a step of ``crash`` with the first lure breaks the episode with
