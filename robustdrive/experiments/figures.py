@@ -95,11 +95,18 @@ def fig3(exp: dict[str, Any], groups: list[Group], table: list[Entry], run: Path
             axes[0].hlines(clean[v], i - 0.45, i + 0.45, colors="0.25", linestyles="--",
                            label="no attack" if i == 0 else None)  # fmt: skip
     axes[0].set_ylim(0, 1.05)
-    handles, labels = axes[0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="lower center", ncol=len(labels), fontsize=8, frameon=False)
     fig.suptitle(f"Fig. 3: the sparse adversary against each victim ({_basis(table)})", fontsize=10)
-    fig.tight_layout(rect=(0, 0.07, 1, 1))
+    _legend_below(fig, axes[0])
     return _save(fig, path, layout=False)
+
+
+def _legend_below(fig: Any, ax: Any, title: str | None = None) -> None:
+    """``ax``'s legend in one row under the panels, clear of every point (inside a panel it hides those of
+    a line near its top), and the panels laid out above it."""
+    handles, labels = ax.get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=len(labels), fontsize=8, frameon=False, title=title,
+               title_fontsize=8)  # fmt: skip
+    fig.tight_layout(rect=(0, 0.07 if title is None else 0.1, 1, 1))
 
 
 def _monitor_curve(path: Path) -> tuple[np.ndarray, np.ndarray]:
@@ -183,9 +190,9 @@ def _against(
         ax.set_ylim(bottom=0)
         ax.grid(alpha=0.3)
     axes[0].set_ylim(0, 1.05)
-    axes[0].legend(fontsize=8, title=legend)
     fig.suptitle(f"{title} ({_basis(table, 'point')})", fontsize=10)
-    return _save(fig, path)
+    _legend_below(fig, axes[0], legend)
+    return _save(fig, path, layout=False)
 
 
 def density(
