@@ -14,6 +14,7 @@ import itertools
 import json
 import math
 import statistics
+from collections import Counter
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -169,7 +170,7 @@ def markdown(exp: dict[str, Any], table: list[Entry], pending: int) -> str:
                 if has_paper:  # the published value, whether or not the cell has finished here
                     line.append(e.paper_text(digits) if e else published(*_paper(ref, r, c, metric), digits))
             lines.append("| " + " | ".join(line) + " |")
-    basis = _rests_on([e for e in table if e.metric not in PER_STEP], col_labels)
+    basis = _rests_on([e for e in table if e.metric not in PER_STEP], col_labels, _order(exp, rows))
     steps = sorted({e.metric for e in table if e.metric in PER_STEP})
     if steps:
         basis += f" ({', '.join(steps)}: over the steps of those episodes)"
@@ -188,9 +189,10 @@ def markdown(exp: dict[str, Any], table: list[Entry], pending: int) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _rests_on(table: list[Entry], columns: list[str]) -> str:
+def _rests_on(table: list[Entry], columns: list[str], rows: list[str]) -> str:
     """How many replicates and episodes the entries rest on: one figure if all cells share it, else each
-    column's (a grid whose oracle runs one replicate, or one still running, mixes them)."""
+    column's, or each row's where the rows are what differ (a grid whose oracle runs one replicate, or one
+    still running, mixes them)."""
 
     def basis(entries: list[Entry]) -> str:
         n = sorted({(e.replicates, e.episodes) for e in entries})
@@ -202,8 +204,19 @@ def _rests_on(table: list[Entry], columns: list[str]) -> str:
         return "no finished cell yet"
     if len({(e.replicates, e.episodes) for e in table}) == 1:
         return basis(table)
-    return "; ".join(f"{'robustdrive' if c == SINGLE else c}: {basis(mine)}" for c in columns
-                     if (mine := [e for e in table if e.column == c]))  # fmt: skip
+
+    def each(axis: str, labels: list[str]) -> list[tuple[str, list[Entry]]]:
+        mine = {label: [e for e in table if getattr(e, axis) == label] for label in labels}
+        return [(label, es) for label, es in mine.items() if es]
+
+    by_row = each("row", rows)
+    uniform = all(len({(e.replicates, e.episodes) for e in mine}) == 1 for _, mine in by_row)
+    chosen = by_row if uniform and len(by_row) > 1 else each("column", columns)
+    groups = [("robustdrive" if c == SINGLE else c, basis(mine)) for c, mine in chosen]
+    common, count = Counter(b for _, b in groups).most_common(1)[0]
+    if count < 3:
+        return "; ".join(f"{c}: {b}" for c, b in groups)
+    return "; ".join([f"{c}: {b}" for c, b in groups if b != common] + [f"the others: {common}"])
 
 
 def worst_attacks(exp: dict[str, Any], groups: list[Group], table: list[Entry]) -> list[dict[str, Any]]:

@@ -176,6 +176,17 @@ def test_the_basis_is_given_per_column_where_the_cells_rest_on_different_replica
              Entry("V", "oracle", "CR", 0.9, None, 0.8, 1.0, 1, 100)]  # fmt: skip
     basis = "Rests on: ours: 3 replicate(s), 300 episodes; oracle: 1 replicate(s), 100 episodes."
     assert basis in markdown(exp, table, pending=0)
+    # where the rows differ (the oracle a row, the budgets the columns), each row's
+    exp = {"name": "b", "axes": {"method": ["ours", "oracle"], "budget": ["1", "2"]},
+           "report": {"rows": ["method"], "columns": ["budget"], "metrics": ["CR"]}}  # fmt: skip
+    table = [Entry(m, b, "CR", 0.5, None, 0.4, 0.6, n, 100 * n) for m, n in (("ours", 3), ("oracle", 1))
+             for b in ("1", "2")]  # fmt: skip
+    assert basis in markdown(exp, table, pending=0)
+    # most rows alike: the odd one named, then the others
+    exp["axes"]["method"] = ["ours", "theirs", "rule", "oracle"]
+    table += [Entry(m, b, "CR", 0.5, None, 0.4, 0.6, 3, 300) for m in ("theirs", "rule") for b in ("1", "2")]
+    basis = "Rests on: oracle: 1 replicate(s), 100 episodes; the others: 3 replicate(s), 300 episodes."
+    assert basis in markdown(exp, table, pending=0)
 
 
 def test_every_shipped_experiment_loads_and_resolves() -> None:
