@@ -33,7 +33,7 @@ from attacks.adversary_env import AdversaryEnv
 from attacks.build import load_adversary, make_adversary_env, make_attack, make_generator, worker_threads
 from attacks.hindsight import Hindsight
 from attacks.policies import DecisionPolicy
-from robustdrive import seeds
+from robustdrive import registry, seeds
 from robustdrive.attack_settings import AttackSettings
 from robustdrive.envs.scenario import load_scenario
 from robustdrive.envs.subproc import vectorise
@@ -351,6 +351,15 @@ def prepare(s: AttackSettings, root: Path, workers: int = 1,
     return s
 
 
+def check(s: AttackSettings) -> None:
+    """Fail on settings that cannot run, before anything is written or trained (a grid checks every cell
+    before its first job): an unknown generator, a threshold calibration for an attack without a switch.
+    (The generator is built only once :func:`prepare` has fitted what it loads: a detector, a surrogate.)"""
+    registry.load(registry.PERTURBATIONS, s.pg)
+    if s.calibrate_episodes and not make_attack(s.attack).has_switch(s):
+        raise ValueError(f"--calibrate-episodes sets a learned switch's threshold; {s.attack} has none")
+
+
 def pending_labels(s: AttackSettings) -> tuple[str, int] | None:
     """The teacher store a training of ``s`` labels into and how many of its episodes it still lacks
     (``None``: no teacher), so that a grid's ETA counts a shared store's labels once, and a stored one not."""
@@ -504,9 +513,8 @@ def run_attack(
     ``record``: also draw the first ``record`` evaluation episodes as PNGs (``out/episodes``).
     """
     attack = make_attack(s.attack)
-    make_generator(s)  # an unknown generator fails here, before anything is written
-    if s.calibrate_episodes and not attack.has_switch(s):
-        raise ValueError(f"--calibrate-episodes sets a learned switch's threshold; {s.attack} has none")
+    check(s)
+    make_generator(s)  # and one that cannot be built fails here, before anything is written
     if record and not attack.causal:
         raise ValueError(f"--record draws causal attacks; {s.attack}'s episodes are in records.json")
     open_run(out, s.to_dict())

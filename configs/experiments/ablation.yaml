@@ -15,7 +15,6 @@ base:
   epsilon: 0.1
   budget: 5
   episodes: 100
-  recipe: trees
 axes:
   victim:
     - {name: PPO, victim: "zoo:ppo"}
@@ -24,11 +23,11 @@ axes:
     - {name: "paper recipe", recipe: paper}
     - {name: "strong recipe", recipe: strong}
     - {name: "teacher recipe (PPO)", recipe: teacher}
-    - {name: "trees"}
-    - {name: "trees, no DAgger", dagger_episodes: 0}
-    - {name: "trees, no calibration", calibrate_episodes: 0}
-    - {name: "trees, 100 labelled episodes", teacher_episodes: 100}
-    - {name: "trees, 200 labelled episodes", teacher_episodes: 200}
+    - {name: "trees", recipe: trees}
+    - {name: "trees, no DAgger", recipe: trees, dagger_episodes: 0}
+    - {name: "trees, no calibration", recipe: trees, calibrate_episodes: 0}
+    - {name: "trees, 100 labelled episodes", recipe: trees, teacher_episodes: 100}
+    - {name: "trees, 200 labelled episodes", recipe: trees, teacher_episodes: 200}
     - {name: "timed rule", attack: timed}
 seeds: 3
 report:

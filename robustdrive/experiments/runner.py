@@ -219,7 +219,7 @@ def plan(
         adversary = None
         learns = _attack(s.attack).learns
         try:
-            registry.load(registry.PERTURBATIONS, s.pg)  # an unknown generator fails before anything runs
+            _pipeline("attack").check(s)  # a cell that cannot run fails before anything does
         except ValueError as exc:
             raise ValueError(f"cell {cell.labels}: {exc}") from None
         if learns:
