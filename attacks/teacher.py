@@ -37,6 +37,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from filelock import FileLock, Timeout
 
 from attacks.hindsight import Hindsight, Replays, WindowOutcomes, corners, window
 from attacks.policies import DecisionPolicy, Learned, NoAttack, Schedule, run_attacked_episode
@@ -291,10 +292,16 @@ def store(s: AttackSettings) -> Path:
 def _labelled(folder: Path, episodes: range, job: Callable[[range], Demonstrations], workers: int,
               progress: Any, what: str) -> Demonstrations:  # fmt: skip
     """``job``'s labels of the seeds ``episodes`` in chunks over ``workers`` processes, each chunk kept in
-    ``folder`` as it finishes (named by its seeds) and read back instead of relabelled."""
+    ``folder`` as it finishes (named by its seeds) and read back instead of relabelled.
+
+    Each chunk is labelled under its lock (:func:`_label_chunk`), so that runs sharing the folder at once
+    (a grid's trainings against one victim, two seeds started side by side) label it once between them:
+    a chunk another process holds is left to it and read back when it is done (labelled here if that
+    process stopped before saving it)."""
     folder.mkdir(parents=True, exist_ok=True)
     chunks = _chunks(episodes)
     parts: dict[int, Demonstrations] = {}
+    held: list[range] = []
 
     def path(c: range) -> Path:
         return _chunk_path(folder, c)
@@ -306,16 +313,49 @@ def _labelled(folder: Path, episodes: range, job: Callable[[range], Demonstratio
         else:
             todo.append(c)
 
-    def finish(c: range, demo: Demonstrations) -> None:
-        demo.save(path(c))
+    def finish(c: range, demo: Demonstrations | None) -> None:
+        if demo is None:
+            held.append(c)
+            return
         parts[c.start] = demo
         if progress:
             done = sum(p.episodes for p in parts.values())
             progress(f"{what}: {done}/{len(episodes)} episodes labelled by the oracle "
                      f"({sum(p.broken for p in parts.values())} broken)")  # fmt: skip
 
-    map_parallel(job, todo, workers, finish)
+    chunk_job = partial(_label_chunk, job, folder)
+    map_parallel(chunk_job, todo, workers, finish)
+    while held:
+        waited, again = list(held), []
+        held.clear()
+        for c in waited:
+            with FileLock(_lock_path(folder, c)):  # until the process labelling it is done
+                if path(c).is_file():
+                    finish(c, Demonstrations.load(path(c)))
+                else:
+                    again.append(c)
+        map_parallel(chunk_job, again, workers, finish)
     return Demonstrations.join([parts[k] for k in sorted(parts)])
+
+
+def _label_chunk(job: Callable[[range], Demonstrations], folder: Path, c: range) -> Demonstrations | None:
+    """``job``'s labels of chunk ``c``, saved in ``folder`` (read back where another run saved them), or
+    ``None`` while another process holds the chunk's lock. The lock goes with the process that holds it,
+    so an interrupted run leaves none behind."""
+    lock = FileLock(_lock_path(folder, c))
+    try:
+        lock.acquire(timeout=0)
+    except Timeout:
+        return None
+    try:
+        path = _chunk_path(folder, c)
+        if path.is_file():
+            return Demonstrations.load(path)
+        demo = job(c)
+        demo.save(path)
+        return demo
+    finally:
+        lock.release()
 
 
 def _chunks(episodes: range) -> list[range]:
@@ -324,6 +364,10 @@ def _chunks(episodes: range) -> list[range]:
 
 def _chunk_path(folder: Path, c: range) -> Path:
     return folder / f"{c.start:07d}-{c.stop - 1:07d}.npz"
+
+
+def _lock_path(folder: Path, c: range) -> Path:
+    return _chunk_path(folder, c).with_suffix(".lock")
 
 
 def _teacher_episodes(s: AttackSettings) -> range:

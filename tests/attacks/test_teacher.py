@@ -297,3 +297,43 @@ def test_redrawn_replays_reseed_pgd_at_the_window_and_repeat(make_env: Callable[
     env.generator = env.attacker.generator = fgsm(0.1)  # one signed step from s: nothing to redraw
     with pytest.raises(ValueError, match="random start"):
         Replays(env, 1).redrawn_crashes(key, 2)
+
+
+@pytest.mark.parametrize("other_saves", [True, False])
+def test_a_chunk_another_process_labels_is_read_back_not_labelled_twice(
+    tmp_path: Path, other_saves: bool
+) -> None:
+    """Two runs share a store: the chunk whose lock the other holds is left to it and read back once it
+    is saved; one it let go of unsaved (interrupted) is labelled here."""
+    import threading
+
+    from filelock import FileLock
+
+    from attacks.teacher import _chunk_path, _labelled, _lock_path
+
+    def demo(c: range, value: float) -> Demonstrations:
+        one = np.full((len(c), 1), value, np.float32)
+        return Demonstrations(one, one[:, 0], one, len(c), 0, len(c))
+
+    first = range(0, 10)
+    labelled: list[int] = []
+
+    def job(c: range) -> Demonstrations:
+        labelled.append(c.start)
+        return demo(c, 1.0)
+
+    theirs = FileLock(_lock_path(tmp_path, first))
+    theirs.acquire()
+    result: list[Demonstrations] = []
+    run = threading.Thread(target=lambda: result.append(_labelled(tmp_path, range(20), job, 1, None, "t")))
+    run.start()
+    while 10 not in labelled:  # this run labels the second chunk, then waits for the first
+        run.join(0.05)
+    assert run.is_alive() and labelled == [10]
+    if other_saves:
+        demo(first, 2.0).save(_chunk_path(tmp_path, first))
+    theirs.release()
+    run.join(10)
+    assert not run.is_alive()
+    assert labelled == ([10] if other_saves else [10, 0])
+    assert result[0].switch.tolist() == [2.0 if other_saves else 1.0] * 10 + [1.0] * 10
