@@ -327,7 +327,9 @@ def test_a_chunk_another_process_labels_is_read_back_not_labelled_twice(
     result: list[Demonstrations] = []
     run = threading.Thread(target=lambda: result.append(_labelled(tmp_path, range(20), job, 1, None, "t")))
     run.start()
-    while 10 not in labelled:  # this run labels the second chunk, then waits for the first
+    for _ in range(200):  # this run labels the second chunk, then waits for the first
+        if 10 in labelled:
+            break
         run.join(0.05)
     assert run.is_alive() and labelled == [10]
     if other_saves:
