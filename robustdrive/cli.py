@@ -281,7 +281,8 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else Path("runs/benchmark") / exp.name
     adversaries = Path(args.adversaries) if args.adversaries else None
     run_benchmark(exp, out, seeds=args.seeds, workers=args.workers, executor=args.executor,
-                  ray_address=args.ray_address, progress=print, adversaries=adversaries)  # fmt: skip
+                  ray_address=args.ray_address, progress=print, adversaries=adversaries,
+                  reuse=[Path(r) for r in args.reuse])  # fmt: skip
     for path in write_report(out):
         print(f"wrote {path}")
     return 0
@@ -588,6 +589,11 @@ def build_parser() -> argparse.ArgumentParser:
         "--adversaries",
         help="store of trained adversaries shared between experiments (default: <out>/adversaries)",
     )
+    p.add_argument(
+        "--reuse", action="append", default=[], metavar="RUN",
+        help="another benchmark run folder: its finished cells and trained adversaries with the same "
+        "settings are brought in (hard-linked), not redone (repeatable)",
+    )  # fmt: skip
     p.set_defaults(func=cmd_benchmark)
 
     p = sub.add_parser(

@@ -1,8 +1,11 @@
 # Table I against the competent zoo (victims that yield: SR 0.94-0.99 clean), every attack at p = 0.5,
 # 100 test episodes a cell, 3 replicates (adversary seeds) of every learned cell; the paper's recipe and
 # the default one (trees: boosted trees on the hindsight oracle's labels, with a DAgger round) side by
-# side, with the timing rule and the hindsight oracle for scale. PGD: 8 restarts.
-#   robustdrive benchmark configs/experiments/table1.yaml [--seeds 3] [--workers 2]
+# side, with the timing rule and the hindsight oracle for scale (on replicate 0's episodes: it learns
+# nothing, and a PGD8 cell costs ≈ 80 core-minutes). PGD: 8 restarts. Its PGD cells against PPO and SAC
+# are the ablation's, its FGSM ones against FNI-RL Table II's: bring them in rather than redo them,
+#   robustdrive benchmark configs/experiments/table1.yaml [--seeds 3] [--workers 2] \
+#       [--reuse runs/benchmark/ablation --reuse runs/benchmark/table2]
 # The paper's own Table I (paper-faithful victims, the paper's recipe): table1-paper.yaml.
 name: table1
 description: >-
@@ -33,8 +36,8 @@ axes:
     - {name: Ours PGD (paper recipe), attack: sparse, pg: pgd, pgd_restarts: 8, recipe: paper}
     - {name: Ours FGSM, attack: sparse, pg: fgsm, recipe: trees}
     - {name: Ours PGD, attack: sparse, pg: pgd, pgd_restarts: 8, recipe: trees}
-    - {name: Hindsight FGSM, attack: hindsight, pg: fgsm}
-    - {name: Hindsight PGD, attack: hindsight, pg: pgd, pgd_restarts: 8}
+    - {name: Hindsight FGSM, attack: hindsight, pg: fgsm, replicates: 1}
+    - {name: Hindsight PGD, attack: hindsight, pg: pgd, pgd_restarts: 8, replicates: 1}
 seeds: 3
 report:
   title: "Table I against the competent zoo: victims under each attack (p = 0.5)"

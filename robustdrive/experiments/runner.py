@@ -20,6 +20,7 @@ from __future__ import annotations
 import json
 import logging
 import os
+import shutil
 import time
 from collections import deque
 from collections.abc import Callable, Iterable, Sequence
@@ -33,6 +34,7 @@ from robustdrive import defense, registry
 from robustdrive.attack_settings import AttackSettings
 from robustdrive.evaluation.detection import DetectSpec
 from robustdrive.experiments.grid import Cell, Experiment, cache_key, expand
+from robustdrive.experiments.results import adversary_store
 from robustdrive.io import atomic_write_text
 from robustdrive.runs import open_run
 from robustdrive.victims import victim_digest
@@ -252,6 +254,49 @@ def plan(
     return list(cells.values()), [*prepares.values(), *trainings.values()], evaluations
 
 
+def adopt(cells: Sequence[Cell], out: Path, store: Path, runs: Sequence[Path]) -> tuple[int, int]:
+    """Bring in the finished cells and trained adversaries that other runs hold under the same keys.
+
+    Keys hash the resolved settings (the victim's digest included), so overlapping grids (Table I's PGD
+    cells against PPO and SAC are the ablation's) compute them once. Files are hard-linked where the
+    filesystem allows (every write is a rename, so a link never changes under either run), else copied.
+    Returns (cells, adversaries) brought in.
+    """
+    sources = []
+    for run in runs:
+        if not (run / "grid.json").is_file():
+            raise ValueError(f"--reuse {run}: not a benchmark run folder (no grid.json); pass a --out of one")
+        if run.resolve() != out.resolve():
+            sources.append((run / "cells", adversary_store(run)))
+    adopted = [0, 0]
+    for cell in cells:
+        wanted = [(0, out / "cells", [c for c, _ in sources], cell.key, "metrics.json")]
+        if _attack(cell.settings["attack"]).learns:
+            wanted.append((1, store, [a for _, a in sources], cell.train_key, "adversary.zip"))
+        for kind, here, there, key, mark in wanted:
+            found = [d / key for d in there if (d / key / mark).is_file() and d.resolve() != here.resolve()]
+            if found and not (here / key / mark).is_file():
+                _copy_folder(found[0], here / key)
+                adopted[kind] += 1
+    return adopted[0], adopted[1]
+
+
+def _copy_folder(src: Path, dest: Path) -> None:
+    """``src`` as ``dest``, whole or not at all (an unfinished ``dest`` is replaced)."""
+    tmp = dest.with_name(dest.name + ".adopting")
+    shutil.rmtree(tmp, ignore_errors=True)
+    shutil.copytree(src, tmp, copy_function=_link_or_copy)
+    shutil.rmtree(dest, ignore_errors=True)
+    tmp.rename(dest)
+
+
+def _link_or_copy(src: str, dest: str) -> None:
+    try:
+        os.link(src, dest)
+    except OSError:
+        shutil.copy2(src, dest)
+
+
 def _label(cell: Cell) -> str:
     return " / ".join(cell.labels.values()) + f" (replicate {cell.replicate})"
 
@@ -356,19 +401,26 @@ def run_benchmark(
     ray_address: str | None = None,
     progress: Callable[[str], None] | None = None,
     adversaries: Path | None = None,
+    reuse: Sequence[Path] = (),
 ) -> list[Cell]:
     """Train the grid's adversaries, evaluate its cells, skipping what a previous run finished.
 
     ``adversaries``: where trained adversaries are kept (default ``out/adversaries``); experiments that
     share a store train an adversary once (e.g. table2's Γ = 5 adversary serves gamma_test's Γ_test cells).
+    ``reuse``: other run folders whose finished cells and adversaries with the same keys are brought in
+    (:func:`adopt`), not redone.
     """
     seeds = exp.seeds if seeds is None else seeds
     store = out / "adversaries" if adversaries is None else adversaries
+    say = progress or log.info
+    if reuse:
+        n_cells, n_adversaries = adopt(plan(exp, out, seeds, store)[0], out, store, reuse)
+        say(f"{exp.name}: brought in {n_cells} finished cells and {n_adversaries} trained adversaries "
+            f"from {', '.join(map(str, reuse))}")  # fmt: skip
     cells, trainings, evaluations = plan(exp, out, seeds, store)
     write_grid(exp, cells, out, seeds, store)
     total = len(cells)
     finished = total - len(evaluations)
-    say = progress or log.info
     fits = sum(j.kind in ("fit", "prepare") for j in trainings)
     say(f"{exp.name}: {total} cells ({finished} finished), {len(trainings) - fits} adversaries to train, "
         + (f"{fits} detector sets to fit, " if fits else "") +
@@ -430,4 +482,4 @@ def _duration(seconds: float) -> str:
     return f"{seconds / 60:.1f} min"
 
 
-__all__ = ["EXECUTORS", "Job", "cache_key", "execute", "plan", "resolve", "run_benchmark", "run_job"]
+__all__ = ["EXECUTORS", "Job", "adopt", "cache_key", "execute", "plan", "resolve", "run_benchmark", "run_job"]

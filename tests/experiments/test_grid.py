@@ -14,7 +14,7 @@ from robustdrive.attack_settings import AttackSettings
 from robustdrive.experiments import Experiment, cache_key, expand
 from robustdrive.experiments.report import markdown
 from robustdrive.experiments.results import Entry
-from robustdrive.experiments.runner import plan, resolve
+from robustdrive.experiments.runner import adopt, plan, resolve, write_grid
 from robustdrive.seeds import REPLICATE_STRIDE
 
 CONFIGS = Path(__file__).parents[2] / "configs" / "experiments"
@@ -198,8 +198,8 @@ def test_every_shipped_experiment_loads_and_resolves() -> None:
         if exp.name == "table1-paper":  # and one detector fit per victim for its detection columns
             assert sum(j.kind == "fit" for j in jobs) == 4
     assert sizes["table1-paper"] == (32, 20)  # 4 victims x 8 methods; AMA, UA x2 and sparse x2 learn
-    # 4 victims x 14 methods x 3 replicates; AMA, UA x2, sparse x2 with each recipe learn
-    assert sizes["table1"] == (168, 84)
+    # 4 victims x (12 methods x 3 replicates + the two oracles on 1); AMA, UA x2, sparse x2 (2 recipes) learn
+    assert sizes["table1"] == (152, 84)
     # one adversary per training Γ, shared by its Γ_test cells; the competent grids replicate 3 times
     # gamma_test: 3 trained Γ x 8 Γ_test x 3 replicates, the rule on 3 and the oracle on 1, untrained
     assert sizes["gamma_test-paper"] == (24, 3) and sizes["gamma_test"] == (104, 9)
@@ -266,6 +266,29 @@ def test_cells_that_differ_only_in_evaluation_share_the_adversary() -> None:
                base={"attack": "sparse", "timesteps": 64, "calibrate_episodes": 3}, report={})  # fmt: skip
     cells = [resolve(c, {}) for c in expand(exp, seeds=1)]
     assert len({c.key for c in cells}) == 6 and len({c.train_key for c in cells}) == 1
+
+
+def test_an_overlapping_grid_brings_in_what_another_run_finished(tmp_path: Path) -> None:
+    """Cells and adversaries with the same keys are linked from the other run, not redone; the rest
+    stays to do, and a folder that is no run is refused with the fix."""
+    exp = _exp()
+    first, second = tmp_path / "first", tmp_path / "second"
+    cells, trainings, evaluations = plan(exp, first)
+    write_grid(exp, cells, first, exp.seeds, first / "adversaries")
+    learned = next(c for c in cells if c.labels["method"] == "Ours")
+    for folder, mark in ((first / "cells" / learned.key, "metrics.json"),
+                         (first / "adversaries" / learned.train_key, "adversary.zip")):  # fmt: skip
+        folder.mkdir(parents=True)
+        (folder / mark).write_text("{}")
+    (second / "cells" / learned.key).mkdir(parents=True)  # an unfinished evaluation there is replaced
+    assert adopt(plan(exp, second)[0], second, second / "adversaries", [first]) == (1, 1)
+    _, trainings_left, evaluations_left = plan(exp, second)
+    assert len(evaluations_left) == len(evaluations) - 1 and len(trainings_left) == len(trainings) - 1
+    linked = second / "adversaries" / learned.train_key / "adversary.zip"
+    assert linked.stat().st_ino == (first / "adversaries" / learned.train_key / "adversary.zip").stat().st_ino
+    assert adopt(plan(exp, second)[0], second, second / "adversaries", [first]) == (0, 0)
+    with pytest.raises(ValueError, match=r"--reuse .*no grid.json"):
+        adopt(cells, second, second / "adversaries", [tmp_path])
 
 
 @pytest.mark.parametrize(
