@@ -382,6 +382,13 @@ class AttackSettings:
                 del out[name]
         if not out["through_defense"]:
             del out["through_defense"]
+        # A recipe field left out at the dataclass default would be filled by the recipe on reading
+        # (from_dict): kept where the recipe's value differs ("trees" without DAgger: dagger_episodes 0).
+        recipe = RECIPES[self.recipe]
+        for name in RECIPE_FIELDS:
+            value = getattr(self, name)
+            if name not in out and name in recipe and recipe[name] != value:
+                out[name] = "none" if name == "teacher" and value is None else value
         return out
 
 

@@ -78,6 +78,25 @@ def test_a_recipe_fills_the_fields_not_given_and_yields_to_those_given() -> None
     assert "recipe" not in AttackSettings().to_dict()  # runs before recipes existed keep their keys
 
 
+def test_a_recipe_field_given_the_dataclass_default_survives_the_round_trip() -> None:
+    """The ablation's "trees, no DAgger" (dagger_episodes 0, left out as the default) must not read back
+    with the recipe's 100: a grid resolves its cells' settings through to_dict."""
+    defaults = AttackSettings()
+    for recipe, values in RECIPES.items():
+        for name in values:
+            default = getattr(defaults, name)
+            try:
+                s = AttackSettings.from_dict({"recipe": recipe, name: "none" if default is None else default})
+            except ValueError:  # a combination refused (the recipe's DAgger without its teacher)
+                continue
+            assert AttackSettings.from_dict(s.to_dict()) == s, (recipe, name)
+    trees = AttackSettings.from_dict({"recipe": "trees", "dagger_episodes": 0, "calibrate_episodes": 0})
+    assert AttackSettings.from_dict(trees.to_dict()) == trees and trees.dagger_episodes == 0
+    # the fields a recipe leaves at their defaults stay out, so the keys of earlier runs still match
+    kept = AttackSettings.from_dict({"recipe": "trees"}).to_dict()
+    assert not {"dagger_rounds", "clone_balance", "teacher_window"} & set(kept)
+
+
 def test_redraws_need_a_teacher_with_pgds_random_start() -> None:
     for bad in ({}, {"teacher": "hindsight"}, {"pg": "pgd"}):
         with pytest.raises(ValueError, match="--teacher-redraws"):
