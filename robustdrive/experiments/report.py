@@ -27,6 +27,7 @@ from robustdrive.evaluation.metrics import intervention_metrics, query_metrics
 from robustdrive.experiments import figures
 from robustdrive.experiments.grid import Experiment, variant
 from robustdrive.experiments.results import (
+    ADOPTED,
     Entry,
     Group,
     adversary_store,
@@ -341,13 +342,20 @@ def _plain(x: Any) -> Any:
 
 
 def costs(groups: list[Group], run: Path) -> dict[str, float]:
-    """Seconds spent training this grid's adversaries and evaluating its cells (train.json, timing.json)."""
+    """Seconds spent training this grid's adversaries and evaluating its cells (train.json, timing.json),
+    and how many of them were brought in from other runs (``benchmark --reuse``), whose cost this is too."""
     store = adversary_store(run)
-    trained = [store / k / "train.json" for k in {k for g in groups for k in g.train_keys}]
+    keys = {k for g in groups for k in g.train_keys}
+    trained = [store / k / "train.json" for k in keys]
     train = [json.loads(p.read_text())["seconds"] for p in trained if p.is_file()]
     evaluate = sum(json.loads((f / "timing.json").read_text())["seconds"]
                    for g in groups for f in g.folders if (f / "timing.json").is_file())  # fmt: skip
-    return {"train_seconds": sum(train), "evaluate_seconds": evaluate, "adversaries": len(train)}
+    record = run / ADOPTED
+    adopted = json.loads(record.read_text()) if record.is_file() else {"cells": {}, "adversaries": {}}
+    cells = {f.name for g in groups for f in g.folders}
+    return {"train_seconds": sum(train), "evaluate_seconds": evaluate, "adversaries": len(train),
+            "adversaries_brought_in": len(keys & set(adopted["adversaries"])),
+            "cells_brought_in": len(cells & set(adopted["cells"]))}  # fmt: skip
 
 
 def write_report(run: Path) -> list[Path]:
@@ -359,9 +367,12 @@ def write_report(run: Path) -> list[Path]:
     paired = versus(exp, groups)
     md = markdown(exp, table, pending) + worst_markdown(worst) + versus_markdown(paired)
     cost = costs(groups, run)
+    brought = (f"; {cost['adversaries_brought_in']} of the adversaries and {cost['cells_brought_in']} of "
+               f"the cells were computed by other runs and brought in ({ADOPTED})"
+               if cost["adversaries_brought_in"] or cost["cells_brought_in"] else "")  # fmt: skip
     md += (
         f"\nCost: {cost['adversaries']} adversaries trained in {cost['train_seconds'] / 60:.1f} min, "
-        f"cells evaluated in {cost['evaluate_seconds'] / 60:.1f} min (summed over workers).\n"
+        f"cells evaluated in {cost['evaluate_seconds'] / 60:.1f} min (summed over workers){brought}.\n"
     )
     paths = [out / "report.md", out / "report.csv", out / "report.json"]
     atomic_write_text(paths[0], md)

@@ -80,6 +80,10 @@ def worst_entries(table: list[Entry], skip: set[str]) -> dict[str, Entry]:
     return worst
 
 
+#: Where a run's cells and adversaries brought in from other runs came from (``benchmark --reuse``).
+ADOPTED = "adopted.json"
+
+
 def adversary_store(run: Path) -> Path:
     """The folder of a run's trained adversaries (``grid.json`` records it relative to the run)."""
     grid = json.loads((run / "grid.json").read_text())

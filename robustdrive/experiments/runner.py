@@ -34,7 +34,7 @@ from robustdrive import defense, registry
 from robustdrive.attack_settings import AttackSettings
 from robustdrive.evaluation.detection import DetectSpec
 from robustdrive.experiments.grid import Cell, Experiment, cache_key, expand
-from robustdrive.experiments.results import adversary_store
+from robustdrive.experiments.results import ADOPTED, adversary_store
 from robustdrive.io import atomic_write_text
 from robustdrive.runs import open_run
 from robustdrive.victims import victim_digest
@@ -260,7 +260,8 @@ def adopt(cells: Sequence[Cell], out: Path, store: Path, runs: Sequence[Path]) -
     Keys hash the resolved settings (the victim's digest included), so overlapping grids (Table I's PGD
     cells against PPO and SAC are the ablation's) compute them once. Files are hard-linked where the
     filesystem allows (every write is a rename, so a link never changes under either run), else copied.
-    Returns (cells, adversaries) brought in.
+    Each one's origin is recorded in ``out/adopted.json`` (the report counts them apart). Returns (cells,
+    adversaries) brought in.
     """
     sources = []
     for run in runs:
@@ -268,17 +269,25 @@ def adopt(cells: Sequence[Cell], out: Path, store: Path, runs: Sequence[Path]) -
             raise ValueError(f"--reuse {run}: not a benchmark run folder (no grid.json); pass a --out of one")
         if run.resolve() != out.resolve():
             sources.append((run / "cells", adversary_store(run)))
-    adopted = [0, 0]
+    record = out / ADOPTED
+    adopted: dict[str, dict[str, str]] = {"cells": {}, "adversaries": {}}
+    if record.is_file():
+        adopted.update(json.loads(record.read_text()))
+    counts = [0, 0]
     for cell in cells:
-        wanted = [(0, out / "cells", [c for c, _ in sources], cell.key, "metrics.json")]
+        wanted = [(0, "cells", out / "cells", [c for c, _ in sources], cell.key, "metrics.json")]
         if _attack(cell.settings["attack"]).learns:
-            wanted.append((1, store, [a for _, a in sources], cell.train_key, "adversary.zip"))
-        for kind, here, there, key, mark in wanted:
+            wanted.append((1, "adversaries", store, [a for _, a in sources], cell.train_key, "adversary.zip"))
+        for i, kind, here, there, key, mark in wanted:
             found = [d / key for d in there if (d / key / mark).is_file() and d.resolve() != here.resolve()]
             if found and not (here / key / mark).is_file():
                 _copy_folder(found[0], here / key)
-                adopted[kind] += 1
-    return adopted[0], adopted[1]
+                adopted[kind][key] = str(found[0].resolve())
+                counts[i] += 1
+    if any(counts):
+        out.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(record, json.dumps(adopted, indent=1))
+    return counts[0], counts[1]
 
 
 def _copy_folder(src: Path, dest: Path) -> None:

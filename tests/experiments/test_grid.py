@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 from pathlib import Path
 from typing import Any
 
@@ -13,7 +14,7 @@ from robustdrive import seeds
 from robustdrive.attack_settings import AttackSettings
 from robustdrive.experiments import Experiment, cache_key, expand
 from robustdrive.experiments.report import markdown
-from robustdrive.experiments.results import Entry
+from robustdrive.experiments.results import ADOPTED, Entry
 from robustdrive.experiments.runner import adopt, plan, resolve, write_grid
 from robustdrive.seeds import REPLICATE_STRIDE
 
@@ -286,6 +287,8 @@ def test_an_overlapping_grid_brings_in_what_another_run_finished(tmp_path: Path)
     assert len(evaluations_left) == len(evaluations) - 1 and len(trainings_left) == len(trainings) - 1
     linked = second / "adversaries" / learned.train_key / "adversary.zip"
     assert linked.stat().st_ino == (first / "adversaries" / learned.train_key / "adversary.zip").stat().st_ino
+    origin = json.loads((second / ADOPTED).read_text())["adversaries"]
+    assert origin == {learned.train_key: str((first / "adversaries" / learned.train_key).resolve())}
     assert adopt(plan(exp, second)[0], second, second / "adversaries", [first]) == (0, 0)
     with pytest.raises(ValueError, match=r"--reuse .*no grid.json"):
         adopt(cells, second, second / "adversaries", [tmp_path])
