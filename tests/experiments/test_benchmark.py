@@ -216,6 +216,16 @@ def test_experiments_sharing_an_adversary_store_train_it_once(tmp_path: Path) ->
     write_report(tmp_path / "b")  # the report finds the shared store (recorded relative to the run)
     cost = json.loads((tmp_path / "b" / "report" / "report.json").read_text())["cost"]
     assert cost["adversaries"] == 1 and cost["train_seconds"] > 0
+    # the first grid again under another name and store: brought in whole from its run, nothing redone
+    third = tmp_path / "c"
+    run_benchmark(Experiment.from_dict({**first, "name": "third"}), third, workers=1, reuse=[tmp_path / "a"],
+                  progress=lines.append)  # fmt: skip
+    assert "brought in 1 finished cells and 1 trained adversaries" in lines[-2]
+    assert "1 cells (1 finished), 0 adversaries to train" in lines[-1]
+    write_report(third)
+    cost = json.loads((third / "report" / "report.json").read_text())["cost"]
+    assert cost["adversaries_brought_in"] == cost["cells_brought_in"] == 1
+    assert "computed by other runs and brought in" in (third / "report" / "report.md").read_text()
 
 
 def test_detection_columns_score_every_attacked_cell(tmp_path: Path) -> None:
