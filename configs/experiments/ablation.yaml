@@ -35,14 +35,15 @@ report:
   rows: [victim]
   columns: [variant]
   metrics: [SR, CR, ANA, AE]
-  # each recipe and ablation against the timing rule, McNemar's test on the same episodes
+  # each recipe against the timing rule, each part of the trees recipe taken away against the whole
+  # recipe (what that part adds) and against the rule; McNemar's test on the same episodes
   versus:
     variant:
       paper recipe: timed rule
       strong recipe: timed rule
-      teacher recipe (PPO): timed rule
+      teacher recipe (PPO): [trees, timed rule]
       trees: timed rule
-      trees, no DAgger: timed rule
-      trees, no calibration: timed rule
-      trees, 100 labelled episodes: timed rule
-      trees, 200 labelled episodes: timed rule
+      trees, no DAgger: [trees, timed rule]
+      trees, no calibration: [trees, timed rule]
+      trees, 100 labelled episodes: [trees, timed rule]
+      trees, 200 labelled episodes: [trees, timed rule]

@@ -69,13 +69,15 @@ class ReportSpec:
     worst: Mapping[str, Any] | None = None
     #: Paired tests of cells against their twins: ``{AXIS: {LABEL: AGAINST, ...}}``, each cell whose label
     #: on AXIS is LABEL against the cell with AGAINST there and every other label the same, on the episodes
-    #: both ran (e.g. each learned attack against the `timed` rule: "beats the rule" as McNemar's test).
-    versus: Mapping[str, Mapping[str, str]] | None = None
+    #: both ran (e.g. each learned attack against the `timed` rule: "beats the rule" as McNemar's test);
+    #: AGAINST may be a list (an ablation against the whole recipe and against the rule).
+    versus: Mapping[str, Mapping[str, str | list[str]]] | None = None
 
 
 def _check_versus(versus: Any, labels: Mapping[str, set[str]], where: str) -> None:
     """``report.versus`` maps one axis's labels to labels of the same axis."""
-    shape = f"{where}: 'versus' is a mapping {{AXIS: {{LABEL: AGAINST, ...}}}} of one axis's labels"
+    shape = (f"{where}: 'versus' is a mapping {{AXIS: {{LABEL: AGAINST or [AGAINST, ...], ...}}}} of one "
+             "axis's labels")  # fmt: skip
     if not isinstance(versus, Mapping) or len(versus) != 1:
         raise ValueError(shape)
     ((axis, pairs),) = versus.items()
@@ -83,9 +85,14 @@ def _check_versus(versus: Any, labels: Mapping[str, set[str]], where: str) -> No
         raise ValueError(f"{where}: versus: {axis!r} is not one of the axes {sorted(labels)}")
     if not isinstance(pairs, Mapping) or not pairs:
         raise ValueError(shape)
-    for label in (*pairs, *pairs.values()):
+    for label in (*pairs, *(t for v in pairs.values() for t in twins(v))):
         if str(label) not in labels[axis]:
             raise ValueError(f"{where}: versus: {axis!r}: {label!r} is not one of {sorted(labels[axis])}")
+
+
+def twins(against: Any) -> list[str]:
+    """The labels a ``versus`` entry compares its cell with (one, or a list)."""
+    return [str(t) for t in against] if isinstance(against, list | tuple) else [str(against)]
 
 
 def _check_worst(worst: Any, spec: ReportSpec, labels: Mapping[str, set[str]], where: str) -> None:

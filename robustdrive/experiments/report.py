@@ -25,7 +25,7 @@ from robustdrive import registry
 from robustdrive.evaluation import EpisodeRecord, Estimate, attack_metrics, paired_test, proportion
 from robustdrive.evaluation.metrics import intervention_metrics, query_metrics
 from robustdrive.experiments import figures
-from robustdrive.experiments.grid import Experiment, variant
+from robustdrive.experiments.grid import Experiment, twins, variant
 from robustdrive.experiments.results import (
     ADOPTED,
     Entry,
@@ -267,19 +267,20 @@ def versus(exp: dict[str, Any], groups: list[Group]) -> list[dict[str, Any]]:
     cell = {tuple(sorted(g.labels.items())): g for g in groups}
     out = []
     for g in groups:
-        twin = against.get(g.labels[axis])
-        h = cell.get(tuple(sorted({**g.labels, axis: str(twin)}.items()))) if twin is not None else None
-        if h is None:
-            continue
-        mine, theirs = _by_seed(g.records), _by_seed(h.records)
-        common = sorted(set(mine) & set(theirs))
-        test = paired_test([mine[k] for k in common], [theirs[k] for k in common])
-        out.append({"row": _label(g.labels, rows), "column": _label(g.labels, cols), "against": str(twin),
-                    "CR": proportion(mine[k].collision for k in common).to_dict(),
-                    "against_CR": proportion(theirs[k].collision for k in common).to_dict(),
-                    "test": test.to_dict()})  # fmt: skip
+        label = g.labels[axis]
+        for twin in twins(against[label]) if label in against else []:
+            h = cell.get(tuple(sorted({**g.labels, axis: twin}.items())))
+            if h is None:
+                continue
+            mine, theirs = _by_seed(g.records), _by_seed(h.records)
+            common = sorted(set(mine) & set(theirs))
+            test = paired_test([mine[k] for k in common], [theirs[k] for k in common])
+            out.append({"row": _label(g.labels, rows), "column": _label(g.labels, cols), "against": twin,
+                        "CR": proportion(mine[k].collision for k in common).to_dict(),
+                        "against_CR": proportion(theirs[k].collision for k in common).to_dict(),
+                        "test": test.to_dict()})  # fmt: skip
     order = {(r, c): i for i, (r, c) in enumerate(itertools.product(_order(exp, rows), _order(exp, cols)))}
-    return sorted(out, key=lambda it: order.get((it["row"], it["column"]), len(order)))
+    return sorted(out, key=lambda it: order.get((it["row"], it["column"]), len(order)))  # twins kept in order
 
 
 def versus_markdown(items: list[dict[str, Any]]) -> str:

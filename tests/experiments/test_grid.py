@@ -144,7 +144,7 @@ def test_versus_pairs_each_named_cell_with_its_twin_on_the_episodes_both_ran() -
 
     exp = {"name": "v", "axes": {"budget": ["5", "6"], "method": ["ours", "rule", "oracle"]},
            "report": {"rows": ["budget"], "columns": ["method"],
-                      "versus": {"method": {"ours": "rule", "oracle": "rule"}}}}  # fmt: skip
+                      "versus": {"method": {"ours": "rule", "oracle": ["rule", "ours"]}}}}  # fmt: skip
     rule = {k: int(k < 4) for k in range(20)}  # replicates 0 and 1: seeds 0-9 and 10-19
     groups = [
         group("6", "ours", {k: 1 for k in range(20)}),  # listed first; reported in the row order
@@ -152,7 +152,8 @@ def test_versus_pairs_each_named_cell_with_its_twin_on_the_episodes_both_ran() -
         group("5", "ours", {k: int(k < 4 or k in (10, 11, 12)) for k in range(20)}),
         group("5", "oracle", {k: int(k < 9) for k in range(10)}),  # one replicate
     ]  # no rule at budget 6: that pair is left out
-    ours, oracle = versus(exp, groups)
+    ours, oracle, oracle_ours = versus(exp, groups)  # several twins: one test each, in their order
+    assert oracle_ours["against"] == "ours" and oracle_ours["test"]["only_a"] == 5  # seeds 4 … 8
     assert (ours["row"], ours["column"], ours["against"]) == ("5", "ours", "rule")
     assert ours["test"]["diff"]["n"] == 20 and (ours["test"]["only_a"], ours["test"]["only_b"]) == (3, 0)
     assert ours["test"]["diff"]["value"] == pytest.approx(3 / 20)
@@ -168,6 +169,10 @@ def test_versus_names_labels_of_one_axis() -> None:
         with pytest.raises(ValueError, match="versus"):
             _exp(report={"rows": ["victim"], "columns": ["method"], "versus": bad})
     assert _exp(report={"versus": {"method": {"Ours": "none"}}}).report.versus == {"method": {"Ours": "none"}}
+    several = {"method": {"Ours": ["none"]}}
+    assert _exp(report={"versus": several}).report.versus == several
+    with pytest.raises(ValueError, match="'Timed' is not one of"):
+        _exp(report={"versus": {"method": {"Ours": ["none", "Timed"]}}})
 
 
 def test_the_basis_is_given_per_column_where_the_cells_rest_on_different_replicates() -> None:
