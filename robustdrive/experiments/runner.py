@@ -273,21 +273,21 @@ def adopt(cells: Sequence[Cell], out: Path, store: Path, runs: Sequence[Path]) -
     adopted: dict[str, dict[str, str]] = {"cells": {}, "adversaries": {}}
     if record.is_file():
         adopted.update(json.loads(record.read_text()))
-    counts = [0, 0]
+    counts = {"cells": 0, "adversaries": 0}
     for cell in cells:
-        wanted = [(0, "cells", out / "cells", [c for c, _ in sources], cell.key, "metrics.json")]
+        wanted = [("cells", out / "cells", [c for c, _ in sources], cell.key, "metrics.json")]
         if _attack(cell.settings["attack"]).learns:
-            wanted.append((1, "adversaries", store, [a for _, a in sources], cell.train_key, "adversary.zip"))
-        for i, kind, here, there, key, mark in wanted:
-            found = [d / key for d in there if (d / key / mark).is_file() and d.resolve() != here.resolve()]
-            if found and not (here / key / mark).is_file():
+            wanted.append(("adversaries", store, [a for _, a in sources], cell.train_key, "adversary.zip"))
+        for kind, here, there, key, mark in wanted:
+            found = [d / key for d in there if (d / key / mark).is_file()]
+            if found and not (here / key / mark).is_file():  # (a store both runs share has it here too)
                 _copy_folder(found[0], here / key)
                 adopted[kind][key] = str(found[0].resolve())
-                counts[i] += 1
-    if any(counts):
+                counts[kind] += 1
+    if any(counts.values()):
         out.mkdir(parents=True, exist_ok=True)
         atomic_write_text(record, json.dumps(adopted, indent=1))
-    return counts[0], counts[1]
+    return counts["cells"], counts["adversaries"]
 
 
 def _copy_folder(src: Path, dest: Path) -> None:
