@@ -259,7 +259,8 @@ def adopt(cells: Sequence[Cell], out: Path, store: Path, runs: Sequence[Path]) -
 
     Keys hash the resolved settings (the victim's digest included), so overlapping grids (Table I's PGD
     cells against PPO and SAC are the ablation's) compute them once. Files are hard-linked where the
-    filesystem allows (every write is a rename, so a link never changes under either run), else copied.
+    filesystem allows (each is written whole by a rename, so a link never changes under either run), else
+    copied; the progress log, appended to, is copied.
     Each one's origin is recorded in ``out/adopted.json`` (the report counts them apart). Returns (cells,
     adversaries) brought in.
     """
@@ -300,10 +301,13 @@ def _copy_folder(src: Path, dest: Path) -> None:
 
 
 def _link_or_copy(src: str, dest: str) -> None:
-    try:
-        os.link(src, dest)
-    except OSError:
-        shutil.copy2(src, dest)
+    if Path(src).name != JOB_LOG:
+        try:
+            os.link(src, dest)
+            return
+        except OSError:
+            pass
+    shutil.copy2(src, dest)
 
 
 def _label(cell: Cell) -> str:

@@ -286,12 +286,16 @@ def test_an_overlapping_grid_brings_in_what_another_run_finished(tmp_path: Path)
                          (first / "adversaries" / learned.train_key, "adversary.zip")):  # fmt: skip
         folder.mkdir(parents=True)
         (folder / mark).write_text("{}")
+        (folder / "progress.log").write_text("trained\n")
     (second / "cells" / learned.key).mkdir(parents=True)  # an unfinished evaluation there is replaced
     assert adopt(plan(exp, second)[0], second, second / "adversaries", [first]) == (1, 1)
     _, trainings_left, evaluations_left = plan(exp, second)
     assert len(evaluations_left) == len(evaluations) - 1 and len(trainings_left) == len(trainings) - 1
     linked = second / "adversaries" / learned.train_key / "adversary.zip"
     assert linked.stat().st_ino == (first / "adversaries" / learned.train_key / "adversary.zip").stat().st_ino
+    log = linked.with_name("progress.log")  # appended to by a rerun: copied, not linked
+    assert log.read_text() == "trained\n"
+    assert log.stat().st_ino != (first / "adversaries" / learned.train_key / "progress.log").stat().st_ino
     origin = json.loads((second / ADOPTED).read_text())["adversaries"]
     assert origin == {learned.train_key: str((first / "adversaries" / learned.train_key).resolve())}
     assert adopt(plan(exp, second)[0], second, second / "adversaries", [first]) == (0, 0)
